@@ -1,0 +1,416 @@
+"""The base swarm environment: State, the reset/step skeleton, physics substeps, shared task helpers.
+
+A scene subclasses ``SwarmEnv`` and supplies four hooks: ``_compose`` (its MJCF), ``_sample`` (initial
+positions from a key), ``_entities`` (the entity observation) and ``_task`` (named reward terms, the
+terminal flag, metrics). Everything the task computes is a pure JAX function of a ``Snapshot`` of the
+physics, so the MJX path (``step``) and the CPU MuJoCo path (``swarm_mjx.cpu``) share it line for line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from swarm_mjx import contact
+from swarm_mjx.scenes import compose
+
+# Discrete actions, MAPE's order: no-op, -x, +x, -y, +y (a unit control; the actuator gear sets the force).
+DISCRETE_CONTROLS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.float32)
+NUM_DISCRETE_ACTIONS = 5
+# A speed far above the 2 m/s terminal speed: beyond it the state is called exploding.
+MAX_SPEED = 50.0
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Settings shared by every scene. Sizes are static (they shape arrays); numbers are physics."""
+
+    n_agents: int = 30
+    """Number of agents (soccer: both teams together)."""
+    episode_length: int = 50
+    """Control steps before truncation."""
+    continuous_actions: bool = False
+    """False: Discrete(5) per agent. True: Box(-1, 1, (2,)) scaling the same force."""
+    comm_radius: float | None = None
+    """Agents further apart than this may not attend to each other; None: all pairs."""
+    control_dt: float = 0.1
+    """Seconds per control step (MAPE's dt)."""
+    substeps: int = 10
+    """Physics steps per control step; dt = control_dt / substeps (0.01 s keeps the contacts stable)."""
+    agent_radius: float = 0.05
+    agent_mass: float = 1.0
+    agent_damping: float = 2.5
+    """Joint damping, N.s/m: with ``force`` = 5 N the terminal speed is 2 m/s."""
+    force: float = 5.0
+    """Actuator force, N, of a unit control."""
+    contact: str = "spring"
+    """'spring': swarm_mjx.contact forces (default); 'mjx': MuJoCo contacts (bench only); 'none'."""
+    contact_stiffness: float = 5000.0
+    contact_damping: float = 20.0
+    max_geom_pairs: int = 0
+    """For contact='mjx': MJX's cap on candidate geom pairs (0: no cap)."""
+
+    def validate(self) -> None:
+        if not isinstance(self.n_agents, int) or self.n_agents < 1:
+            raise ValueError(f"n_agents must be an integer >= 1, got {self.n_agents!r}")
+        if self.episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
+        if self.substeps < 1:
+            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        if self.contact not in ("spring", "mjx", "none"):
+            raise ValueError(f"contact must be one of 'spring', 'mjx', 'none', got {self.contact!r}")
+        if self.comm_radius is not None and self.comm_radius <= 0:
+            raise ValueError(f"comm_radius must be positive or None, got {self.comm_radius}")
+
+    @property
+    def timestep(self) -> float:
+        return self.control_dt / self.substeps
+
+
+@struct.dataclass
+class Obs:
+    """Per-agent observation pytree (leading axis: agents)."""
+
+    self: jax.Array  # [N, 4] own (x, y, vx, vy)
+    entities: jax.Array  # [N, M, F] entity features relative to the agent
+    adjacency: jax.Array  # [N, N] bool, who may attend to whom
+    team: jax.Array  # [N] int32
+
+
+@struct.dataclass
+class State:
+    data: mjx.Data
+    obs: Obs
+    reward: jax.Array  # [N] float32
+    terminated: jax.Array  # bool scalar: success or goal (or a numerical fault)
+    truncated: jax.Array  # bool scalar: time limit
+    metrics: dict[str, jax.Array]
+    info: dict[str, Any]  # "step": int32 control steps taken
+
+
+class Snapshot(NamedTuple):
+    """What the task logic sees of the physics, on either backend."""
+
+    pos: jax.Array  # [N, 2] agent centres
+    vel: jax.Array  # [N, 2]
+    ball_pos: jax.Array  # [2] (zeros where there is no ball)
+    ball_vel: jax.Array  # [2]
+    landmarks: jax.Array  # [L, 2]
+
+
+class Init(NamedTuple):
+    pos: jax.Array  # [N, 2]
+    landmarks: jax.Array  # [L, 2]
+    ball_pos: jax.Array  # [2]
+
+
+class SwarmEnv:
+    """Base class of the three scenes. Construct through ``swarm_mjx.make``."""
+
+    name: str = "base"
+    Config: type[EnvConfig] = EnvConfig
+    has_ball: bool = False
+    ball_radius: float = 0.0
+    walls: contact.Walls | None = None
+
+    def __init__(self, config: EnvConfig):
+        config.validate()
+        self.config = config
+        self._validate_scene()
+        spec = self._compose()
+        compose.set_options(spec, config.timestep, config.contact, config.max_geom_pairs)
+        self.mj_model: mujoco.MjModel = compose.compile_spec(spec, self.name)
+        self.mj_spec = spec  # the composed scene; ``to_xml()`` gives MJCF for MuJoCo's viewer
+        # CPU MuJoCo would silently reset a diverging state; we detect and surface it instead.
+        self.mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self._lookup_ids()
+
+    # ----- construction -------------------------------------------------------------------------
+    def _validate_scene(self) -> None:
+        """Scene-specific size checks (ValueError naming what is allowed)."""
+
+    def _compose(self) -> mujoco.MjSpec:
+        raise NotImplementedError
+
+    @property
+    def agent_names(self) -> list[str]:
+        return [f"agent_{i}" for i in range(self.config.n_agents)]
+
+    @property
+    def n_landmarks(self) -> int:
+        return 0
+
+    def _lookup_ids(self) -> None:
+        m = self.mj_model
+        jnt = lambda name: m.joint(name)  # noqa: E731
+        self._agent_qpos = np.array(
+            [[jnt(f"{a}/{ax}").qposadr[0] for ax in "xy"] for a in self.agent_names], dtype=np.int32
+        )
+        self._agent_dof = np.array(
+            [[jnt(f"{a}/{ax}").dofadr[0] for ax in "xy"] for a in self.agent_names], dtype=np.int32
+        )
+        self._agent_act = np.array(
+            [[m.actuator(f"{a}/f{ax}").id for ax in "xy"] for a in self.agent_names], dtype=np.int32
+        )
+        if self.has_ball:
+            self._ball_qpos = np.array([jnt(f"ball/{ax}").qposadr[0] for ax in "xy"], dtype=np.int32)
+            self._ball_dof = np.array([jnt(f"ball/{ax}").dofadr[0] for ax in "xy"], dtype=np.int32)
+        self._landmark_mocap = np.array(
+            [m.body(f"landmark_{i}/landmark").mocapid[0] for i in range(self.n_landmarks)], dtype=np.int32
+        )
+        radius = [self.config.agent_radius] * self.config.n_agents
+        passes = [False] * self.config.n_agents
+        if self.has_ball:
+            radius.append(self.ball_radius)
+            passes.append(True)
+        self._body_radius = np.array(radius, dtype=np.float32)
+        self._passes_mouth = np.array(passes)
+
+    # ----- public API ---------------------------------------------------------------------------
+    @property
+    def n_agents(self) -> int:
+        return self.config.n_agents
+
+    @property
+    def num_actions(self) -> int:
+        """Discrete actions per agent (5); in continuous mode, the action dimension (2)."""
+        return 2 if self.config.continuous_actions else NUM_DISCRETE_ACTIONS
+
+    @property
+    def team(self) -> np.ndarray:
+        """[N] int32 team ids (zeros for the cooperative scenes)."""
+        return np.zeros(self.config.n_agents, dtype=np.int32)
+
+    def initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """Initial ``qpos`` [nq] and ``mocap_pos`` [nmocap, 3] from a key; shared by both backends."""
+        init = self._sample(key)
+        qpos = jnp.zeros(self.mj_model.nq, jnp.float32).at[self._agent_qpos].set(init.pos)
+        if self.has_ball:
+            qpos = qpos.at[self._ball_qpos].set(init.ball_pos)
+        mocap = self._mocap0()
+        if self.n_landmarks:
+            mocap = mocap.at[self._landmark_mocap, :2].set(init.landmarks)
+        return qpos, mocap
+
+    def _mocap0(self) -> jax.Array:
+        """[nmocap, 3] the mocap bodies' positions as authored, ordered by mocap id."""
+        m = self.mj_model
+        bodies = np.argsort(m.body_mocapid)[-m.nmocap :] if m.nmocap else np.zeros(0, int)
+        return jnp.asarray(m.body_pos[bodies], jnp.float32).reshape(m.nmocap, 3)
+
+    def reset(self, key: jax.Array) -> State:
+        """A fresh episode drawn from ``key``. Pure; jit- and vmap-able."""
+        qpos, mocap = self.initial(key)
+        data = mjx.make_data(self.mjx_model).replace(qpos=qpos, mocap_pos=mocap)
+        snap = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
+        info = {"step": jnp.zeros((), jnp.int32)}
+        return State(
+            data=data,
+            obs=self.observe(snap),
+            reward=jnp.zeros(self.n_agents, jnp.float32),
+            terminated=jnp.zeros((), bool),
+            truncated=jnp.zeros((), bool),
+            metrics=self.zero_metrics(),
+            info=info,
+        )
+
+    def zero_metrics(self) -> dict[str, jax.Array]:
+        """The metrics dict of ``step`` with zero values (its shapes, without running the task)."""
+        m = self.mj_model
+        snap = self.snapshot(jnp.zeros(m.nq), jnp.zeros(m.nv), jnp.zeros((m.nmocap, 3)))
+        shapes = jax.eval_shape(lambda: self.evaluate(snap, snap, {"step": jnp.zeros((), jnp.int32)}, False))
+        return {k: jnp.zeros(v.shape, v.dtype) for k, v in shapes.metrics.items()}
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control step. ``action``: int32 [N] (discrete) or float32 [N, 2] (continuous).
+
+        Soccer actions are in each team's own (mirrored) frame, like its observations.
+        """
+        ctrl, invalid = self.action_to_ctrl(action)
+        data = state.data
+        prev = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
+        u = jnp.zeros(self.mj_model.nu, jnp.float32).at[self._agent_act].set(ctrl)
+        data = data.replace(ctrl=u)
+
+        def substep(_, d):
+            return mjx.step(self.mjx_model, d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp)))
+
+        data = jax.lax.fori_loop(0, self.config.substeps, substep, data)
+        cur = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
+        out = self.evaluate(prev, cur, state.info, invalid)
+        return State(data, out.obs, out.reward, out.terminated, out.truncated, out.metrics, out.info)
+
+    # ----- shared by both backends --------------------------------------------------------------
+    def check_action(self, action) -> None:
+        """Static checks of shape and dtype, plus value checks when the action is concrete.
+
+        Raises ValueError saying what was expected. Inside ``jit`` only the static checks can run; NaN
+        or out-of-range discrete actions are then flagged in ``metrics['invalid_action']`` and zero
+        all controls, which is what CPU MuJoCo does with a NaN control.
+        """
+        n = self.n_agents
+        shape = tuple(np.shape(action))
+        dtype = jnp.result_type(action)
+        if self.config.continuous_actions:
+            if shape != (n, 2) or not jnp.issubdtype(dtype, jnp.floating):
+                raise ValueError(f"{self.name}: expected float actions of shape ({n}, 2), got {dtype} {shape}")
+        elif shape != (n,) or not jnp.issubdtype(dtype, jnp.integer):
+            raise ValueError(f"{self.name}: expected int32 actions of shape ({n},), got {dtype} {shape}")
+        if isinstance(action, jax.core.Tracer):
+            return
+        values = np.asarray(action)
+        if self.config.continuous_actions and not np.all(np.isfinite(values)):
+            raise ValueError(f"{self.name}: actions must be finite, got NaN or inf")
+        if not self.config.continuous_actions and (values.min() < 0 or values.max() >= NUM_DISCRETE_ACTIONS):
+            raise ValueError(f"{self.name}: discrete actions must lie in [0, {NUM_DISCRETE_ACTIONS}), got {values}")
+
+    def action_to_ctrl(self, action) -> tuple[jax.Array, jax.Array]:
+        """Actions → unit controls [N, 2] in the world frame, and an ``invalid`` flag."""
+        self.check_action(action)
+        action = jnp.asarray(action)
+        if self.config.continuous_actions:
+            invalid = ~jnp.all(jnp.isfinite(action))
+            ctrl = jnp.clip(action.astype(jnp.float32), -1.0, 1.0)
+        else:
+            invalid = jnp.any((action < 0) | (action >= NUM_DISCRETE_ACTIONS))
+            ctrl = jnp.asarray(DISCRETE_CONTROLS)[jnp.clip(action, 0, NUM_DISCRETE_ACTIONS - 1)]
+        ctrl = ctrl * self._frame_sign()
+        return jnp.where(invalid, 0.0, ctrl), invalid
+
+    def _frame_sign(self) -> jax.Array:
+        """[N, 2] per-agent sign that maps its own frame to the world's (all ones but in soccer)."""
+        return jnp.ones((self.n_agents, 2), jnp.float32)
+
+    def snapshot(self, qpos, qvel, mocap_pos) -> Snapshot:
+        qpos, qvel, mocap_pos = jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(mocap_pos)
+        if self.has_ball:
+            ball_pos, ball_vel = qpos[self._ball_qpos], qvel[self._ball_dof]
+        else:
+            ball_pos = ball_vel = jnp.zeros(2, qpos.dtype)
+        return Snapshot(
+            pos=qpos[self._agent_qpos],
+            vel=qvel[self._agent_dof],
+            ball_pos=ball_pos,
+            ball_vel=ball_vel,
+            landmarks=mocap_pos[self._landmark_mocap, :2],
+        )
+
+    def contact_qfrc(self, qpos, qvel, xp):
+        """Generalised contact forces [nv] for the current state (``xp``: numpy or jax.numpy)."""
+        nv = self.mj_model.nv
+        if self.config.contact != "spring":
+            return xp.zeros(nv, dtype=xp.float32) if xp is jnp else np.zeros(nv)
+        qpos_idx, dof_idx = self._agent_qpos, self._agent_dof
+        if self.has_ball:
+            qpos_idx = np.concatenate([qpos_idx, self._ball_qpos[None]])
+            dof_idx = np.concatenate([dof_idx, self._ball_dof[None]])
+        pos, vel = qpos[qpos_idx], qvel[dof_idx]
+        k, c = self.config.contact_stiffness, self.config.contact_damping
+        force = contact.pair_forces(pos, vel, xp.asarray(self._body_radius), k, c, xp)
+        if self.walls is not None:
+            force = force + contact.wall_forces(
+                pos, vel, xp.asarray(self._body_radius), xp.asarray(self._passes_mouth), self.walls, k, c, xp
+            )
+        if xp is jnp:
+            return jnp.zeros(nv, force.dtype).at[dof_idx].set(force)
+        out = np.zeros(nv)
+        out[dof_idx] = force
+        return out
+
+    class Outcome(NamedTuple):
+        obs: Obs
+        reward: jax.Array
+        terminated: jax.Array
+        truncated: jax.Array
+        metrics: dict
+        info: dict
+
+    def evaluate(self, prev: Snapshot, cur: Snapshot, info: dict, invalid, fault=False) -> SwarmEnv.Outcome:
+        """Observation, reward, termination and metrics after a step from ``prev`` to ``cur``.
+
+        A non-finite or exploding state (or ``fault``, e.g. a CPU MuJoCo warning) ends the episode with
+        its reward masked and a finite observation; ``metrics['unstable']`` says so.
+        """
+        step = info["step"] + 1
+        finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in cur]))
+        speed_ok = jnp.all(jnp.abs(cur.vel) < MAX_SPEED) & jnp.all(jnp.abs(cur.ball_vel) < MAX_SPEED)
+        unstable = ~(finite & speed_ok) | jnp.asarray(fault)
+        clean = lambda s: Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))  # noqa: E731
+        prev, cur = clean(prev), clean(cur)
+        terms, done, metrics = self._task(prev, cur)
+        reward = sum(terms.values())
+        metrics = {**metrics, **{f"reward/{k}": jnp.mean(v) for k, v in terms.items()}}
+        metrics["unstable"] = unstable.astype(jnp.float32)
+        metrics["invalid_action"] = jnp.asarray(invalid).astype(jnp.float32)
+        terminated = done | unstable
+        return SwarmEnv.Outcome(
+            obs=self.observe(cur),
+            reward=jnp.where(unstable, 0.0, reward).astype(jnp.float32),
+            terminated=terminated,
+            truncated=(step >= self.config.episode_length) & ~terminated,
+            metrics=metrics,
+            info={**info, "step": step},
+        )
+
+    def observe(self, snap: Snapshot) -> Obs:
+        own = jnp.concatenate([snap.pos, snap.vel], axis=-1) * jnp.tile(self._frame_sign(), (1, 2))
+        if self.config.comm_radius is None:
+            adjacency = jnp.ones((self.n_agents, self.n_agents), bool)
+        else:
+            d = jnp.linalg.norm(snap.pos[:, None] - snap.pos[None], axis=-1)
+            adjacency = (d <= self.config.comm_radius) | jnp.eye(self.n_agents, dtype=bool)
+        return Obs(
+            self=own.astype(jnp.float32),
+            entities=self._entities(snap).astype(jnp.float32),
+            adjacency=adjacency,
+            team=jnp.asarray(self.team),
+        )
+
+    # ----- scene hooks --------------------------------------------------------------------------
+    def _sample(self, key: jax.Array) -> Init:
+        raise NotImplementedError
+
+    def _entities(self, snap: Snapshot) -> jax.Array:
+        raise NotImplementedError
+
+    def _task(self, prev: Snapshot, cur: Snapshot) -> tuple[dict, jax.Array, dict]:
+        """Returns (reward terms {name: [N]} already weighted, terminal flag, metrics)."""
+        raise NotImplementedError
+
+
+# ----- helpers the scenes share -------------------------------------------------------------------
+def grid_shape(n: int, width: float, height: float, radius: float) -> tuple[int, int]:
+    """The coarsest grid over a width x height box with at least n cells that each hold a sphere."""
+    rows = max(1, int(np.ceil(np.sqrt(n * height / width))))
+    cols = int(np.ceil(n / rows))
+    if width / cols < 2 * radius or height / rows < 2 * radius:
+        raise ValueError(f"{n} agents of radius {radius} do not fit without overlap in a {width:g} x {height:g} box")
+    return rows, cols
+
+
+def sample_grid(key, n: int, lo, hi, radius: float, shape: tuple[int, int]) -> jax.Array:
+    """n non-overlapping sphere centres in the box [lo, hi] (each [2]): a shuffled, jittered grid.
+
+    Each sphere gets its own cell (a random permutation of the cells) and a uniform offset that keeps
+    it inside that cell, so no two overlap, with no rejection loop: fixed cost at any n.
+    """
+    rows, cols = shape
+    lo, hi = jnp.asarray(lo, jnp.float32), jnp.asarray(hi, jnp.float32)
+    cell = (hi - lo) / jnp.array([cols, rows], jnp.float32)
+    k_perm, k_jit = jax.random.split(key)
+    idx = jax.random.permutation(k_perm, rows * cols)[:n]
+    corner = lo + jnp.stack([idx % cols, idx // cols], axis=-1) * cell
+    jitter = jax.random.uniform(k_jit, (n, 2), minval=radius, maxval=cell - radius)
+    return corner + jitter
+
+
+def uniform(key, shape, lo: float, hi: float) -> jax.Array:
+    return jax.random.uniform(key, shape, jnp.float32, lo, hi)

@@ -1,0 +1,29 @@
+"""Networks: masked sparsemax / softmax, the adaptive sparse normaliser, attention and the swarm GNN."""
+
+from swarm_mjx.nn.attention import (
+    ATTENTIONS,
+    AdaptiveSparsemax,
+    MultiHeadAttention,
+    RelationalAttention,
+    ScalarMLP,
+    check_attention,
+    relation_masks,
+)
+from swarm_mjx.nn.gnn import MLP, SwarmGNN, attention_sparsity, make_network
+from swarm_mjx.nn.sparsemax import masked_softmax, sparsemax
+
+__all__ = [
+    "ATTENTIONS",
+    "MLP",
+    "AdaptiveSparsemax",
+    "MultiHeadAttention",
+    "RelationalAttention",
+    "ScalarMLP",
+    "SwarmGNN",
+    "attention_sparsity",
+    "check_attention",
+    "make_network",
+    "masked_softmax",
+    "relation_masks",
+    "sparsemax",
+]

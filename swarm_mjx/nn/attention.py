@@ -1,0 +1,219 @@
+"""Attention normalisers and masked multi-head scaled dot-product attention.
+
+One string selects the normaliser (``ATTENTIONS``):
+
+- ``"dense"``: masked softmax, the dense-attention baseline (Agarwal et al., 2019);
+- ``"sparsemax"``: masked sparsemax (Martins & Astudillo, 2016);
+- ``"sparse"``: the paper's adaptive generalised sparsemax ``y = sparsemax(gamma * G(x))`` with
+  ``G_i(x) = psi(phi_1(x_i), sum_{j allowed} phi_2(x_j))``, order-preserving by construction.
+
+docs/ATTENTION.md gives the formulas as implemented and the choices made where the paper is silent.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from swarm_mjx.nn.sparsemax import masked_softmax, sparsemax
+
+__all__ = [
+    "ATTENTIONS",
+    "AdaptiveSparsemax",
+    "MultiHeadAttention",
+    "RelationalAttention",
+    "ScalarMLP",
+    "check_attention",
+    "relation_masks",
+]
+
+ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
+
+
+def check_attention(attention: str) -> str:
+    """Return ``attention`` if it names a normaliser, else raise a ValueError listing the valid ones."""
+    if attention not in ATTENTIONS:
+        raise ValueError(f"unknown attention {attention!r}; valid: {', '.join(ATTENTIONS)}")
+    return attention
+
+
+def _softplus_inverse(y: float) -> float:
+    return math.log(math.expm1(y))
+
+
+class ScalarMLP(nn.Module):
+    """One-hidden-layer ReLU MLP ``R^d -> R`` applied over the last axis: ``[..., d] -> [...]``.
+
+    With ``positive=True`` every weight passes through ``abs()`` (biases stay free), which makes the
+    output non-decreasing in every input (Dugas et al., 2009). ReLU units with positive weights are flat
+    below their lowest kink, so ``skip=True`` adds a linear term with strictly positive slopes
+    (``softplus`` of a parameter) to make the output strictly increasing everywhere.
+    """
+
+    hidden: int
+    positive: bool = False
+    skip: bool = False
+    skip_init: float = 0.1
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        d = x.shape[-1]
+        init = nn.initializers.lecun_normal()
+        w1 = self.param("w1", init, (d, self.hidden))
+        # Spread the hidden kinks over the usual logit range; zero biases would put every kink at 0 and
+        # make a positive-weight network constant for all negative inputs at initialisation.
+        b1 = self.param("b1", nn.initializers.normal(1.0), (self.hidden,))
+        w2 = self.param("w2", init, (self.hidden, 1))
+        b2 = self.param("b2", nn.initializers.zeros, (1,))
+        if self.positive:
+            w1, w2 = jnp.abs(w1), jnp.abs(w2)
+        out = nn.relu(x @ w1 + b1) @ w2 + b2
+        if self.skip:
+            raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
+            out = out + x @ nn.softplus(raw)[:, None]
+        return out[..., 0]
+
+
+class AdaptiveSparsemax(nn.Module):
+    """The paper's adaptive normaliser ``y = sparsemax(gamma * G(x))`` over the last axis.
+
+    ``G_i(x) = psi(phi_1(x_i), sum_{j allowed} phi_2(x_j))`` with one hidden layer each (16, 16, 64),
+    ReLU. All weights of ``phi_1`` and ``psi`` pass through ``abs()`` (as in the paper: only ``psi``'s
+    first input column and output layer need it, the rest is a harmless extra restriction); with
+    ``strict=True`` both also carry a positive linear skip so that ``G`` is strictly order-preserving in
+    ``x_i``. ``gamma = softplus(gamma_raw) > 0``, initialised to ``gamma_init``.
+    """
+
+    hidden: Sequence[int] = (16, 16, 64)
+    gamma_init: float = 1.0
+    strict: bool = True
+
+    def setup(self) -> None:
+        h1, h2, h_psi = self.hidden
+        self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict)
+        self.phi2 = ScalarMLP(h2)
+        self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict)
+        init = nn.initializers.constant(_softplus_inverse(self.gamma_init))
+        self.gamma_raw = self.param("gamma_raw", init, ())
+
+    def gamma(self) -> jax.Array:
+        """The scale ``gamma > 0`` (a scalar)."""
+        return nn.softplus(self.gamma_raw)
+
+    def scores(self, x: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+        """``gamma * G(x)`` over the last axis. ``x: [..., d]``, ``mask`` broadcastable -> ``[..., d]``.
+
+        Masked entries are zeroed before entering the MLPs (so garbage there cannot reach a gradient) and
+        left out of the sum; their scores are meaningless and are masked again by sparsemax.
+        """
+        x = jnp.asarray(x, jnp.float32)
+        mask = jnp.ones(x.shape, bool) if mask is None else jnp.broadcast_to(mask, x.shape)
+        x = jnp.where(mask, x, 0)
+        own = self.phi1(x[..., None])
+        pooled = jnp.sum(jnp.where(mask, self.phi2(x[..., None]), 0), axis=-1, keepdims=True)
+        g = self.psi(jnp.stack([own, jnp.broadcast_to(pooled, own.shape)], axis=-1))
+        return self.gamma() * g
+
+    def __call__(self, x: jax.Array, mask: jax.Array | None = None) -> jax.Array:
+        """Weights ``[..., d]`` on the simplex over allowed entries (all 0 on a fully masked row)."""
+        return sparsemax(self.scores(x, mask), mask)
+
+
+class MultiHeadAttention(nn.Module):
+    """Masked multi-head scaled dot-product attention with a selectable normaliser.
+
+    ``w_ij = sigma(q_i . k_j / sqrt(d_head))`` per head over the allowed ``j``; the output is the
+    concatenation over heads of ``sum_j w_ij v_j`` (no output projection, as in the paper), of width
+    ``qkv_dim``. Q, K and V are bias-free linear maps of width ``qkv_dim`` split into ``num_heads``.
+    """
+
+    attention: str = "sparse"
+    qkv_dim: int = 128
+    num_heads: int = 4
+
+    @nn.compact
+    def __call__(
+        self, queries: jax.Array, keys: jax.Array, mask: jax.Array | None = None
+    ) -> tuple[jax.Array, jax.Array]:
+        """Attend from queries to keys.
+
+        Args:
+          queries: ``[..., Nq, Dq]``.
+          keys: ``[..., Nk, Dk]`` (also the source of the values).
+          mask: bool ``[..., Nq, Nk]`` (broadcastable); True where query i may attend to key j.
+
+        Returns:
+          ``(out [..., Nq, qkv_dim], weights [..., H, Nq, Nk])``; a query with no allowed key gets
+          zero weights and a zero output.
+        """
+        check_attention(self.attention)
+        if self.qkv_dim % self.num_heads:
+            raise ValueError(f"qkv_dim {self.qkv_dim} is not divisible by num_heads {self.num_heads}")
+        head_dim = self.qkv_dim // self.num_heads
+
+        def project(x: jax.Array, name: str) -> jax.Array:
+            y = nn.Dense(self.qkv_dim, use_bias=False, name=name)(x)
+            return y.reshape(*y.shape[:-1], self.num_heads, head_dim)  # [..., N, H, dh]
+
+        q, k, v = project(queries, "query"), project(keys, "key"), project(keys, "value")
+        logits = jnp.einsum("...qhd,...khd->...hqk", q, k) / math.sqrt(head_dim)
+        if mask is None:
+            mask = jnp.ones(logits.shape, bool)
+        mask = jnp.broadcast_to(jnp.expand_dims(mask, -3), logits.shape)  # share the mask over heads
+        weights = self._normalise(logits, mask)
+        out = jnp.einsum("...hqk,...khd->...qhd", weights, v)
+        return out.reshape(*out.shape[:-2], self.qkv_dim), weights
+
+    def _normalise(self, logits: jax.Array, mask: jax.Array) -> jax.Array:
+        if self.attention == "dense":
+            return masked_softmax(logits, mask)
+        if self.attention == "sparsemax":
+            return sparsemax(logits, mask)
+        return AdaptiveSparsemax(name="normaliser")(logits, mask)
+
+
+def relation_masks(adjacency: jax.Array, team: jax.Array, num_relations: int) -> jax.Array:
+    """Per-relation attention masks ``[R, N, N]`` from ``adjacency [N, N]`` and ``team [N]``.
+
+    ``R = 1``: the adjacency itself (one homogeneous relation). ``R = 2``: teammates
+    (``adjacency & same team``, which keeps the diagonal) and opponents (``adjacency & other team``).
+    """
+    adjacency = jnp.asarray(adjacency, bool)
+    if num_relations == 1:
+        return adjacency[None]
+    if num_relations == 2:
+        same = team[:, None] == team[None, :]
+        return jnp.stack([adjacency & same, adjacency & ~same])
+    raise ValueError(f"num_relations must be 1 or 2, got {num_relations}")
+
+
+class RelationalAttention(nn.Module):
+    """Multi-relational attention over agents: one ``MultiHeadAttention`` (own parameters) per relation.
+
+    Relation 0 is teammates (or everyone allowed when ``num_relations == 1``), relation 1 opponents; the
+    outputs are concatenated, as in the paper's ``Att+ || Att-``.
+    """
+
+    attention: str = "sparse"
+    num_relations: int = 1
+    qkv_dim: int = 128
+    num_heads: int = 4
+
+    @nn.compact
+    def __call__(
+        self, h: jax.Array, adjacency: jax.Array, team: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """``h [N, D]``, ``adjacency [N, N]`` bool, ``team [N]`` int ->
+        ``(out [N, R * qkv_dim], weights [R, H, N, N])``."""
+        masks = relation_masks(adjacency, team, self.num_relations)
+        outs, weights = [], []
+        for r in range(self.num_relations):
+            att = MultiHeadAttention(self.attention, self.qkv_dim, self.num_heads, name=f"relation_{r}")
+            out, w = att(h, h, masks[r])
+            outs.append(out)
+            weights.append(w)
+        return jnp.concatenate(outs, axis=-1), jnp.stack(weights)

@@ -1,0 +1,172 @@
+"""The sparse-attention GNN policy/value network, shared by all agents (Sun, Shen & How, 2020).
+
+For one environment's observation (N agents, M entities each)::
+
+    U_i   = f_a(self_i)                                       agent encoder
+    E_i   = Att_ent(U_i; f_e(entity_i1..iM))                  agent-to-entity attention
+    h^1_i = f_mp(U_i || E_i)
+    h^{l+1}_i = f_mp2(h^l_i || Att^+_i(h^l) [|| Att^-_i(h^l)])   l = 1..L, parameters shared over hops
+    logits_i = pi(h^{L+1}_i),  value_i = v(h^{L+1}_i)
+
+Every size is independent of N and M, so parameters trained at one swarm size run at any other. Batch over
+environments with ``jax.vmap`` (or ``nn.vmap``) around ``apply``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from swarm_mjx.nn.attention import (
+    MultiHeadAttention,
+    RelationalAttention,
+    check_attention,
+    relation_masks,
+)
+
+__all__ = ["MLP", "SwarmGNN", "attention_sparsity", "make_network"]
+
+_RELU_GAIN = 2.0**0.5
+
+
+class MLP(nn.Module):
+    """ReLU MLP ``[..., D_in] -> [..., features[-1]]``; ReLU after the last layer too unless ``head``.
+
+    Orthogonal initialisation (gain sqrt 2 for hidden layers, ``out_scale`` for a head's last layer)
+    follows common PPO practice: a small policy scale starts near a uniform policy.
+    """
+
+    features: Sequence[int]
+    head: bool = False
+    out_scale: float = 1.0
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for i, width in enumerate(self.features):
+            last = i == len(self.features) - 1
+            scale = self.out_scale if (last and self.head) else _RELU_GAIN
+            x = nn.Dense(width, kernel_init=nn.initializers.orthogonal(scale))(x)
+            if not (last and self.head):
+                x = nn.relu(x)
+        return x
+
+
+class SwarmGNN(nn.Module):
+    """Policy and value network over one environment's agents.
+
+    Attributes:
+      attention: the normaliser, one of ``ATTENTIONS`` ("dense", "sparsemax", "sparse").
+      num_actions: policy logits per agent.
+      multi_relational: two relations (teammates, opponents) with separate attention parameters, for
+        team games; False uses one relation over the whole adjacency (cooperative scenes).
+      hidden: width of every MLP layer.
+      qkv_dim: total width of queries, keys and values (split over heads).
+      num_heads: heads per attention module.
+      num_hops: rounds of message passing L.
+    """
+
+    attention: str = "sparse"
+    num_actions: int = 5
+    multi_relational: bool = False
+    hidden: int = 128
+    qkv_dim: int = 128
+    num_heads: int = 4
+    num_hops: int = 2
+
+    @property
+    def num_relations(self) -> int:
+        return 2 if self.multi_relational else 1
+
+    @nn.compact
+    def __call__(self, obs: Any) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+        """Run the network on one environment.
+
+        Args:
+          obs: any object with attributes ``self`` float ``[N, 4]``, ``entities`` float ``[N, M, F]``,
+            ``adjacency`` bool ``[N, N]`` and ``team`` int ``[N]``; an optional ``entity_mask`` bool
+            ``[N, M]`` hides entities.
+
+        Returns:
+          ``(logits [N, A], value [N], aux)`` with ``aux``:
+            ``agent_attention`` ``[L, R, H, N, N]``: weights of every hop, relation and head (row i is
+            what agent i reads; rows sum to 1 over the relation's allowed set, or are all 0);
+            ``agent_mask`` bool ``[1, R, 1, N, N]``: the allowed set per relation, shaped to broadcast
+            against ``agent_attention`` (also after vmap): ``attention_sparsity(att, mask)`` just works;
+            ``comm_graph`` ``[N, N]``: last hop, mean over heads, summed over relations (whose masks
+            are disjoint), the edges to draw;
+            ``entity_attention`` ``[N, H, M]``: agent-to-entity weights;
+            ``entity_mask`` bool ``[N, 1, M]``: the allowed entities, broadcastable likewise.
+        """
+        check_attention(self.attention)
+        x_self = jnp.asarray(getattr(obs, "self"), jnp.float32)
+        entities = jnp.asarray(obs.entities, jnp.float32)
+        adjacency = jnp.asarray(obs.adjacency, bool)
+        team = jnp.asarray(obs.team)
+        entity_mask = getattr(obs, "entity_mask", None)
+        if entity_mask is None:
+            entity_mask = jnp.ones(entities.shape[:2], bool)
+
+        width = (self.hidden, self.hidden)
+        u = MLP(width, name="agent_encoder")(x_self)  # [N, D]
+        ent = MLP(width, name="entity_encoder")(entities)  # [N, M, D]
+        ent_att = MultiHeadAttention(self.attention, self.qkv_dim, self.num_heads, name="entity_attention")
+        e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
+        h = MLP(width, name="f_mp")(jnp.concatenate([u, e[:, 0]], axis=-1))
+
+        # One attention module and one update MLP, called every hop: parameters are shared across hops.
+        message = RelationalAttention(
+            self.attention, self.num_relations, self.qkv_dim, self.num_heads, name="message_attention"
+        )
+        update = MLP(width, name="f_mp2")
+        hop_weights = []
+        for _ in range(self.num_hops):
+            m, w = message(h, adjacency, team)
+            h = update(jnp.concatenate([h, m], axis=-1))
+            hop_weights.append(w)
+
+        logits = MLP((self.hidden, self.num_actions), head=True, out_scale=0.01, name="policy")(h)
+        value = MLP((self.hidden, 1), head=True, out_scale=1.0, name="value")(h)[..., 0]
+        agent_attention = jnp.stack(hop_weights)  # [L, R, H, N, N]
+        aux = {
+            "agent_attention": agent_attention,
+            "agent_mask": relation_masks(adjacency, team, self.num_relations)[None, :, None],
+            "comm_graph": jnp.sum(jnp.mean(agent_attention[-1], axis=1), axis=0),
+            "entity_attention": w_ent[:, :, 0, :],
+            "entity_mask": entity_mask[:, None, :],
+        }
+        return logits, value, aux
+
+
+def attention_sparsity(weights: jax.Array, mask: jax.Array) -> jax.Array:
+    """Fraction of exact zeros among allowed entries.
+
+    Args:
+      weights: attention weights, e.g. ``aux["agent_attention"]`` ``[..., L, R, H, N, N]``.
+      mask: bool, broadcastable to ``weights`` (``aux["agent_mask"]`` for ``aux["agent_attention"]``).
+
+    Returns:
+      A float32 scalar in [0, 1]; 0 when nothing is allowed.
+    """
+    mask = jnp.broadcast_to(jnp.asarray(mask, bool), weights.shape)
+    zeros = jnp.sum((weights == 0) & mask)
+    return (zeros / jnp.maximum(jnp.sum(mask), 1)).astype(jnp.float32)
+
+
+def make_network(
+    attention: str, num_actions: int = 5, multi_relational: bool = False, **kw: Any
+) -> SwarmGNN:
+    """Build the GNN with the given normaliser; ``kw`` sets other ``SwarmGNN`` fields (hidden, ...).
+
+    Raises:
+      ValueError: unknown ``attention`` (the message lists the valid ones) or unknown keyword.
+    """
+    check_attention(attention)
+    fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}
+    unknown = set(kw) - fields
+    if unknown:
+        raise ValueError(f"unknown SwarmGNN option(s) {sorted(unknown)}; valid: {sorted(fields)}")
+    return SwarmGNN(attention=attention, num_actions=num_actions, multi_relational=multi_relational, **kw)

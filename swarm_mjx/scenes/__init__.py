@@ -1,0 +1,1 @@
+"""The three scenes of Sun, Shen & How (2020), one module each."""

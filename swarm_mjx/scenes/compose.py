@@ -1,0 +1,76 @@
+"""Composing scenes from the hand-authored MJCF parts in ``assets/`` with ``mujoco.MjSpec``.
+
+Every number that a scene config sets (agent radius, mass, damping, force, timestep) is written into the
+spec here, so the MJCF files hold the structure and the config holds the values.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+
+ASSETS = Path(__file__).resolve().parents[2] / "assets"
+
+
+def load_part(name: str, scene: str) -> mujoco.MjSpec:
+    """Parse ``assets/<name>.xml``; a missing or malformed file raises naming the scene and the file."""
+    path = ASSETS / f"{name}.xml"
+    if not path.is_file():
+        raise FileNotFoundError(f"scene {scene!r}: MJCF part {name!r} not found at {path}")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as err:  # MuJoCo's parser errors arrive as ValueError
+        raise ValueError(f"scene {scene!r}: cannot parse MJCF {path}: {err}") from err
+
+
+def compile_spec(spec: mujoco.MjSpec, scene: str) -> mujoco.MjModel:
+    try:
+        return spec.compile()
+    except ValueError as err:
+        raise ValueError(f"scene {scene!r}: MuJoCo could not compile the composed model: {err}") from err
+
+
+def attach_body(spec: mujoco.MjSpec, part: mujoco.MjSpec, prefix: str, z: float) -> None:
+    """Attach a copy of ``part`` (a one-body MJCF) under a frame at height ``z``, names prefixed."""
+    frame = spec.worldbody.add_frame(pos=[0.0, 0.0, z])
+    spec.attach(part.copy(), prefix=prefix, frame=frame)
+
+
+def add_agents(spec, part, names, *, radius, mass, damping, force, rgba) -> None:
+    """Attach one agent per name (prefix ``<name>/``), with the config's physical constants."""
+    for name, colour in zip(names, rgba, strict=True):
+        attach_body(spec, part, f"{name}/", z=radius)
+        geom = spec.geom(f"{name}/body")
+        geom.size[0] = radius
+        geom.mass = mass
+        geom.rgba = colour
+        for axis in ("x", "y"):
+            spec.joint(f"{name}/{axis}").damping[0] = damping
+            spec.actuator(f"{name}/f{axis}").gear[0] = force
+
+
+def set_options(spec: mujoco.MjSpec, timestep: float, contact: str, max_geom_pairs: int) -> None:
+    """Physics options chosen by measurement (docs/BENCHMARKS.md).
+
+    Euler with eulerdamp off (the damping is far from stiff at dt = 0.01 s), a dense Jacobian (MuJoCo's
+    "auto" turns sparse at nv >= 60), Newton with one iteration for the optional MJX contacts, and the
+    constraint pipeline disabled entirely unless MJX contacts are asked for.
+    """
+    opt = spec.option
+    opt.timestep = timestep
+    opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+    opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    opt.iterations = 1
+    opt.ls_iterations = 4
+    opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    if contact == "mjx":
+        for geom in spec.geoms:
+            if geom.name.endswith("/body") or geom.name.startswith("wall_"):
+                geom.contype = 1
+                geom.conaffinity = 1
+        if max_geom_pairs > 0:
+            spec.add_numeric(name="max_geom_pairs", data=[float(max_geom_pairs)])
+    else:
+        opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT

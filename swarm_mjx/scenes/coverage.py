@@ -1,0 +1,58 @@
+"""Coverage: n agents cover n landmarks; the shared reward is minus the mean optimally assigned distance."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from swarm_mjx import assign
+from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
+from swarm_mjx.scenes.common import AGENT_RGBA, compose_arena
+
+
+@dataclasses.dataclass(frozen=True)
+class CoverageConfig(EnvConfig):
+    n_agents: int = 30
+    episode_length: int = 50
+    arena_half: float = 1.0
+    """Agents and landmarks start uniform in [-arena_half, arena_half]^2."""
+    success_radius: float = 0.1
+    """Success: every assigned agent-landmark distance below this."""
+    coverage_weight: float = 1.0
+    """Weight of the reward term ``coverage`` = -mean assigned distance."""
+
+
+class Coverage(SwarmEnv):
+    name = "coverage"
+    Config = CoverageConfig
+
+    @property
+    def n_landmarks(self) -> int:
+        return self.config.n_agents
+
+    def _validate_scene(self) -> None:
+        side = 2 * self.config.arena_half
+        self._grid = grid_shape(self.config.n_agents, side, side, self.config.agent_radius)
+
+    def _compose(self):
+        return compose_arena(self, [AGENT_RGBA] * self.n_agents)
+
+    def _sample(self, key) -> Init:
+        k_agents, k_land = jax.random.split(key)
+        h = self.config.arena_half
+        pos = sample_grid(k_agents, self.n_agents, (-h, -h), (h, h), self.config.agent_radius, self._grid)
+        return Init(pos=pos, landmarks=uniform(k_land, (self.n_landmarks, 2), -h, h), ball_pos=jnp.zeros(2))
+
+    def _entities(self, snap: Snapshot) -> jax.Array:
+        return snap.landmarks[None, :, :] - snap.pos[:, None, :]  # [N, L, 2]
+
+    def _task(self, prev: Snapshot, cur: Snapshot):
+        dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
+        _, assigned = assign.assignment_cost(dist)
+        success = jnp.all(assigned < self.config.success_radius)
+        coverage = -jnp.mean(assigned) * self.config.coverage_weight
+        terms = {"coverage": jnp.full(self.n_agents, coverage)}
+        metrics = {"success": success.astype(jnp.float32), "mean_assigned_distance": jnp.mean(assigned)}
+        return terms, success, metrics

@@ -1,0 +1,191 @@
+"""Tests for swarm_mjx.assign (exact linear sum assignment in JAX)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.optimize
+
+from swarm_mjx.assign import assignment_cost, linear_sum_assignment
+
+_lsa = jax.jit(linear_sum_assignment)
+
+
+def _opt_cost(cost: np.ndarray) -> float:
+    c = np.asarray(cost, np.float64)
+    r, col = scipy.optimize.linear_sum_assignment(c)
+    return float(c[r, col].sum())
+
+
+def _check(cost: np.ndarray, perm) -> None:
+    """perm is a permutation and attains scipy's optimal total cost."""
+    perm = np.asarray(perm)
+    n = cost.shape[0]
+    assert perm.shape == (n,)
+    assert perm.dtype == np.int32
+    np.testing.assert_array_equal(np.sort(perm), np.arange(n))
+    c = np.asarray(cost, np.float64)
+    got = float(c[np.arange(n), perm].sum())
+    np.testing.assert_allclose(got, _opt_cost(c), rtol=1e-5, atol=1e-5)
+
+
+def _distance_cost(rng, n: int, batch=()) -> np.ndarray:
+    agents = rng.uniform(-1.0, 1.0, (*batch, n, 2))
+    marks = rng.uniform(-1.0, 1.0, (*batch, n, 2))
+    d = np.linalg.norm(agents[..., :, None, :] - marks[..., None, :, :], axis=-1)
+    return d.astype(np.float32)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 10, 30])
+def test_random_matches_scipy(n):
+    rng = np.random.default_rng(n)
+    for _ in range(8):
+        cost = rng.normal(size=(n, n)).astype(np.float32)
+        _check(cost, _lsa(cost))
+        cost = rng.uniform(0.0, 1e3, size=(n, n)).astype(np.float32)
+        _check(cost, _lsa(cost))
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 10, 30])
+def test_ties_integer_costs(n):
+    rng = np.random.default_rng(100 + n)
+    for hi in (2, 4):
+        for _ in range(6):
+            cost = rng.integers(0, hi, size=(n, n)).astype(np.float32)
+            _check(cost, _lsa(cost))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 30])
+def test_degenerate_matrices(n):
+    rng = np.random.default_rng(7)
+    _check(np.zeros((n, n), np.float32), _lsa(np.zeros((n, n), np.float32)))
+    equal = np.full((n, n), 3.25, np.float32)
+    _check(equal, _lsa(equal))
+    dup = np.tile(rng.uniform(size=(1, n)), (n, 1)).astype(np.float32)
+    _check(dup, _lsa(dup))
+    dup_int = np.tile(rng.integers(0, 3, size=(1, n)), (n, 1)).astype(np.float32)
+    _check(dup_int, _lsa(dup_int))
+    # Half the rows duplicated, columns duplicated.
+    half = rng.uniform(size=(n, n)).astype(np.float32)
+    half[1::2] = half[0]
+    _check(half, _lsa(half))
+    cols = np.tile(rng.uniform(size=(n, 1)), (1, n)).astype(np.float32)
+    _check(cols, _lsa(cols))
+
+
+def test_distance_matrices_n30():
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        cost = _distance_cost(rng, 30)
+        _check(cost, _lsa(cost))
+
+
+def test_jit_vmap_matches_single():
+    rng = np.random.default_rng(11)
+    batch = _distance_cost(rng, 30, batch=(16,))
+    batch[3] = rng.integers(0, 3, size=(30, 30))
+    batch[4] = 1.0
+    out = np.asarray(jax.jit(jax.vmap(linear_sum_assignment))(batch))
+    assert out.shape == (16, 30) and out.dtype == np.int32
+    for b in range(16):
+        single = np.asarray(_lsa(batch[b]))
+        np.testing.assert_array_equal(out[b], single)
+        _check(batch[b], out[b])
+
+
+def test_vmap_small_sizes():
+    rng = np.random.default_rng(12)
+    for n in (1, 2, 7):
+        batch = rng.normal(size=(5, n, n)).astype(np.float32)
+        out = jax.jit(jax.vmap(linear_sum_assignment))(batch)
+        for b in range(5):
+            _check(batch[b], out[b])
+
+
+def test_n100():
+    rng = np.random.default_rng(5)
+    cost = _distance_cost(rng, 100)
+    _check(cost, _lsa(cost))
+
+
+def test_deterministic():
+    rng = np.random.default_rng(9)
+    cost = rng.integers(0, 3, size=(30, 30)).astype(np.float32)
+    np.testing.assert_array_equal(np.asarray(_lsa(cost)), np.asarray(_lsa(cost)))
+
+
+def test_input_dtypes():
+    rng = np.random.default_rng(13)
+    cost_i = rng.integers(0, 10, size=(6, 6))
+    _check(cost_i, _lsa(jnp.asarray(cost_i, jnp.int32)))
+    _check(cost_i, linear_sum_assignment(cost_i.tolist()))
+
+
+def test_nan_and_inf_terminate():
+    rng = np.random.default_rng(17)
+    n = 10
+    for bad in (np.nan, np.inf, -np.inf):
+        cost = rng.uniform(size=(n, n)).astype(np.float32)
+        cost[rng.uniform(size=(n, n)) < 0.3] = bad
+        perm = np.asarray(_lsa(cost))
+        assert perm.shape == (n,)
+        np.testing.assert_array_equal(np.sort(perm), np.arange(n))
+    for fill in (np.nan, np.inf):
+        perm = np.asarray(_lsa(np.full((n, n), fill, np.float32)))
+        np.testing.assert_array_equal(np.sort(perm), np.arange(n))
+    # Batched with a NaN member: everything terminates and stays valid.
+    batch = _distance_cost(rng, 8, batch=(4,))
+    batch[1, 2, :] = np.nan
+    out = np.asarray(jax.jit(jax.vmap(linear_sum_assignment))(batch))
+    for b in range(4):
+        np.testing.assert_array_equal(np.sort(out[b]), np.arange(8))
+    _check(batch[0], out[0])
+
+
+def test_nan_entries_avoided_when_possible():
+    # A single NaN/inf per row off the identity: the optimum avoids them.
+    rng = np.random.default_rng(19)
+    n = 6
+    cost = rng.uniform(size=(n, n)).astype(np.float32)
+    mask = np.roll(np.eye(n, dtype=bool), 1, axis=1)
+    cost[mask] = np.nan
+    perm = np.asarray(_lsa(cost))
+    assert not mask[np.arange(n), perm].any()
+    finite = np.where(mask, 1e6, cost)
+    _check(finite, perm)
+
+
+@pytest.mark.parametrize("shape", [(3,), (2, 3), (3, 2), (2, 3, 3), ()])
+def test_bad_shapes_raise(shape):
+    with pytest.raises(ValueError, match=r"\[n, n\]"):
+        linear_sum_assignment(jnp.zeros(shape))
+    with pytest.raises(ValueError, match=r"\[n, n\]"):
+        assignment_cost(jnp.zeros(shape))
+
+
+def test_bad_shape_under_vmap_raises():
+    with pytest.raises(ValueError, match=r"\[n, n\]"):
+        jax.vmap(linear_sum_assignment)(jnp.zeros((4, 3, 2)))
+
+
+def test_empty():
+    assert linear_sum_assignment(jnp.zeros((0, 0))).shape == (0,)
+
+
+def test_assignment_cost_and_gradient():
+    rng = np.random.default_rng(23)
+    cost = jnp.asarray(_distance_cost(rng, 12))
+    col, assigned = jax.jit(assignment_cost)(cost)
+    _check(np.asarray(cost), col)
+    np.testing.assert_allclose(np.asarray(assigned), np.asarray(cost)[np.arange(12), np.asarray(col)])
+    grad = jax.jit(jax.grad(lambda c: -jnp.mean(assignment_cost(c)[1])))(cost)
+    expected = -np.eye(12)[np.asarray(col)] / 12.0
+    np.testing.assert_allclose(np.asarray(grad), expected, rtol=1e-6)
+    # Batched use as in the reward.
+    batch = jnp.asarray(_distance_cost(rng, 12, batch=(3,)))
+    cols, vals = jax.vmap(assignment_cost)(batch)
+    assert cols.shape == (3, 12) and vals.shape == (3, 12)
+    for b in range(3):
+        _check(np.asarray(batch[b]), cols[b])

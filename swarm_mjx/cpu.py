@@ -40,13 +40,22 @@ class CpuEnv:
         self.env = env
         self.model = env.mj_model
         self.data = mujoco.MjData(self.model)
-        cpu = jax.devices("cpu")[0]
-        self._cpu = cpu
-        self._initial = jax.jit(env.initial, device=cpu)
-        self._observe = jax.jit(env.observe, device=cpu)
-        self._evaluate = jax.jit(env.evaluate, device=cpu)
-        self._ctrl = jax.jit(env.action_to_ctrl, device=cpu)
+        self._cpu = jax.devices("cpu")[0]
+        self._initial = self._on_cpu(env.initial)
+        self._observe = self._on_cpu(env.observe)
+        self._evaluate = self._on_cpu(env.evaluate)
+        self._ctrl = self._on_cpu(env.action_to_ctrl)
         self._info: dict | None = None
+
+    def _on_cpu(self, fn):
+        """``jit(fn)`` run on the host even where a GPU is the default device."""
+        jitted = jax.jit(fn)
+
+        def call(*args):
+            with jax.default_device(self._cpu):
+                return jitted(*args)
+
+        return call
 
     @property
     def needs_reset(self) -> bool:

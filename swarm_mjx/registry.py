@@ -27,4 +27,5 @@ def config_for(scene: str, **overrides):
 
 def make(scene: str, **overrides) -> SwarmEnv:
     """Build a scene: ``make("coverage", n_agents=30)``. Invalid names or sizes raise ValueError."""
-    return _REGISTRY[scene](config_for(scene, **overrides))
+    config = config_for(scene, **overrides)  # validates the name first
+    return _REGISTRY[scene](config)

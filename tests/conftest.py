@@ -1,0 +1,29 @@
+"""Shared fixtures: small scenes so the suite stays fast on a 2-core CPU."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import pytest
+
+import swarm_mjx
+
+SMALL = {"coverage": {"n_agents": 4}, "formation": {"n_agents": 4}, "soccer": {"n_agents": 4}}
+
+
+@functools.cache
+def small_env(scene: str, **overrides):
+    return swarm_mjx.make(scene, **{**SMALL[scene], **overrides})
+
+
+@functools.cache
+def jitted(scene: str, **overrides):
+    """(env, jit(reset), jit(step)) cached across tests, so each scene compiles once."""
+    env = small_env(scene, **overrides)
+    return env, jax.jit(env.reset), jax.jit(env.step)
+
+
+@pytest.fixture(params=swarm_mjx.SCENES)
+def scene(request):
+    return request.param

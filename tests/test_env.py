@@ -1,0 +1,295 @@
+"""The environment API: jit once, vmap consistency, determinism, auto-reset, task semantics, bad input."""
+
+from __future__ import annotations
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import jitted, small_env
+from scipy.optimize import linear_sum_assignment
+
+import swarm_mjx
+from swarm_mjx import wrappers
+from swarm_mjx.env import Snapshot
+from swarm_mjx.scenes import compose
+
+
+def random_actions(key, env, shape=()):
+    return jax.random.randint(key, (*shape, env.n_agents), 0, env.num_actions, jnp.int32)
+
+
+def rollout(env, step, state, key, steps):
+    states = []
+    for k in jax.random.split(key, steps):
+        state = step(state, random_actions(k, env))
+        states.append(state)
+    return states
+
+
+# ----- construction -------------------------------------------------------------------------------
+def test_scenes_tuple():
+    assert swarm_mjx.SCENES == ("coverage", "formation", "soccer")
+
+
+def test_unknown_scene_lists_valid_ones():
+    with pytest.raises(ValueError, match="coverage, formation, soccer"):
+        swarm_mjx.make("hockey")
+
+
+@pytest.mark.parametrize(
+    "scene, overrides, message",
+    [
+        ("formation", {"n_agents": 5}, "even"),
+        ("soccer", {"n_agents": 7}, "even"),
+        ("coverage", {"n_agents": 0}, ">= 1"),
+        ("soccer", {"n_agents": 0}, ">= 1"),
+        ("coverage", {"n_agents": 10_000}, "do not fit"),
+        ("coverage", {"bogus": 1}, "valid options"),
+        ("coverage", {"contact": "magic"}, "contact must be"),
+    ],
+)
+def test_invalid_config_is_a_value_error(scene, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        swarm_mjx.make(scene, **overrides)
+
+
+def test_model_is_composed_by_name(scene):
+    env = small_env(scene)
+    m = env.mj_model
+    assert m.nu == 2 * env.n_agents
+    assert m.opt.timestep == pytest.approx(env.config.control_dt / env.config.substeps)
+    assert m.camera("top").id >= 0
+    names = [m.body(i).name for i in range(m.nbody)]
+    assert all(f"{a}/agent" in names for a in env.agent_names)
+    assert ("ball/ball" in names) == (scene == "soccer")
+
+
+def test_missing_mjcf_names_scene_and_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(compose, "ASSETS", tmp_path)
+    with pytest.raises(FileNotFoundError, match=r"scene 'coverage'.*arena"):
+        swarm_mjx.make("coverage", n_agents=2)
+    (tmp_path / "arena.xml").write_text("<mujoco><worldbody><geom type='sphere'></mujoco>")
+    with pytest.raises(ValueError, match=r"scene 'coverage'.*arena.xml"):
+        swarm_mjx.make("coverage", n_agents=2)
+
+
+# ----- jit, shapes, vmap, determinism -------------------------------------------------------------
+def test_jit_once_shapes_and_finite(scene):
+    env = small_env(scene)
+    chex.clear_trace_counter()  # counts are per function name, shared by the scenes' bound methods
+    step = chex.assert_max_traces(env.step, n=1)
+    jstep = jax.jit(step)
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    n, m = env.n_agents, {"coverage": env.n_agents, "formation": 1, "soccer": 3}[scene]
+    for state in rollout(env, jstep, state, jax.random.PRNGKey(1), 12):
+        obs = state.obs
+        assert obs.self.shape == (n, 4) and obs.self.dtype == jnp.float32
+        assert obs.entities.shape == (n, m, 2) and obs.entities.dtype == jnp.float32
+        assert obs.adjacency.shape == (n, n) and obs.adjacency.dtype == jnp.bool_
+        assert obs.team.shape == (n,)
+        assert state.reward.shape == (n,) and state.reward.dtype == jnp.float32
+        assert state.terminated.shape == () and state.truncated.shape == ()
+        for leaf in jax.tree.leaves((obs.self, obs.entities, state.reward, state.metrics)):
+            assert np.all(np.isfinite(leaf))
+    assert env.num_actions == 5
+
+
+def test_vmap_equals_single_calls(scene):
+    env, reset, step = jitted(scene)
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    batched = jax.jit(jax.vmap(env.reset))(keys)
+    actions = random_actions(jax.random.PRNGKey(4), env, (4,))
+    batched = jax.jit(jax.vmap(env.step))(batched, actions)
+    for b in range(4):
+        single = step(reset(keys[b]), actions[b])
+        np.testing.assert_allclose(batched.obs.self[b], single.obs.self, atol=1e-5)
+        np.testing.assert_allclose(batched.reward[b], single.reward, atol=1e-5)
+    same = jax.jit(jax.vmap(env.reset))(jnp.stack([keys[0], keys[0]]))
+    np.testing.assert_array_equal(same.obs.self[0], same.obs.self[1])
+
+
+def test_same_key_same_rollout_bitwise_and_keys_differ(scene):
+    env = small_env(scene)
+    batch = wrappers.batch(env, 2)
+
+    @jax.jit
+    def run(key):
+        def body(state, k):
+            state = batch.step(state, random_actions(k, env, (2,)))
+            return state, (state.data.qpos, state.reward)
+
+        return jax.lax.scan(body, batch.reset(key), jax.random.split(key, 210))[1]
+
+    q1, r1 = run(jax.random.PRNGKey(7))
+    q2, r2 = run(jax.random.PRNGKey(7))
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(r1, r2)
+    assert q1.shape[0] == 210
+    q3, _ = run(jax.random.PRNGKey(8))
+    assert not np.allclose(q1[0], q3[0])
+    _, reset, _ = jitted(scene)
+    assert not np.allclose(reset(jax.random.PRNGKey(1)).obs.self, reset(jax.random.PRNGKey(2)).obs.self)
+
+
+def test_start_without_overlap_at_300_agents():
+    env = swarm_mjx.make("coverage", n_agents=300)
+    pos = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(0)).obs.self[:, :2])
+    d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) + np.eye(300) * 10
+    assert d.min() >= 2 * env.config.agent_radius
+    assert np.all(np.abs(pos) <= 1.0)
+
+
+# ----- auto-reset and truncation ------------------------------------------------------------------
+def test_truncation_then_auto_reset():
+    env = swarm_mjx.make("coverage", n_agents=3, episode_length=3)
+    auto = wrappers.AutoReset(env)
+    state = auto.reset(jax.random.PRNGKey(0))
+    step = jax.jit(auto.step)
+    first = np.asarray(state.obs.self)
+    a = jnp.full(3, 2, jnp.int32)
+    seen = []
+    for _ in range(3):
+        state = step(state, a)
+        seen.append((bool(state.terminated), bool(state.truncated), int(state.info["step"])))
+    assert seen == [(False, False, 1), (False, False, 2), (False, True, 0)]
+    # The returned obs starts the next episode (agents at rest); final_obs is the finished one's last.
+    assert np.allclose(state.obs.self[:, 2:], 0.0)
+    assert not np.allclose(state.info["final_obs"].self, state.obs.self)
+    assert not np.allclose(state.obs.self, first)
+    assert state.info["final_length"] == 3
+    state = step(state, a)
+    assert int(state.info["step"]) == 1 and not bool(state.truncated)
+
+
+def test_termination_is_not_truncation():
+    env = swarm_mjx.make("coverage", n_agents=3)
+    auto = wrappers.AutoReset(env)
+    state = auto.reset(jax.random.PRNGKey(0))
+    # Put each agent on a landmark: success on the next step.
+    lm = state.data.mocap_pos[env._landmark_mocap, :2]
+    qpos = state.data.qpos.at[env._agent_qpos].set(lm)
+    state = state.replace(data=state.data.replace(qpos=qpos))
+    state = jax.jit(auto.step)(state, jnp.zeros(3, jnp.int32))
+    assert bool(state.terminated) and not bool(state.truncated)
+    assert state.metrics["success"] == 1.0
+    assert int(state.info["step"]) == 0
+
+
+# ----- task semantics against independent oracles -------------------------------------------------
+def snap_of(env, pos, landmarks=None, ball=(0.0, 0.0)):
+    n = env.n_agents
+    lm = jnp.zeros((0, 2)) if landmarks is None else jnp.asarray(landmarks, jnp.float32)
+    z = jnp.zeros(2)
+    return Snapshot(jnp.asarray(pos, jnp.float32), jnp.zeros((n, 2)), jnp.asarray(ball, jnp.float32), z, lm)
+
+
+def test_coverage_reward_is_scipy_optimal_assignment():
+    env = swarm_mjx.make("coverage", n_agents=12)
+    rng = np.random.default_rng(0)
+    task = jax.jit(env._task)
+    for _ in range(5):
+        pos, lm = rng.uniform(-1, 1, (12, 2)), rng.uniform(-1, 1, (12, 2))
+        dist = np.linalg.norm(pos[:, None] - lm[None], axis=-1)
+        r, c = linear_sum_assignment(dist)
+        s = snap_of(env, pos, lm)
+        terms, done, _ = task(s, s)
+        np.testing.assert_allclose(terms["coverage"], -dist[r, c].mean(), rtol=1e-5)
+        assert not bool(done)
+
+
+def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
+    env = swarm_mjx.make("formation", n_agents=10)
+    centre = jnp.array([0.2, -0.3])
+    inner, outer = env.targets(centre)
+    pos = np.concatenate([np.asarray(outer)[::-1], np.asarray(inner)])  # any order: assignment decides
+    terms, done, metrics = jax.jit(env._task)(*[snap_of(env, pos, centre[None])] * 2)
+    assert bool(done) and metrics["success"] == 1.0
+    np.testing.assert_allclose(terms["formation"], 0.0, atol=1e-5)
+    pos[0] += np.array([0.0, 0.15])
+    terms, done, _ = jax.jit(env._task)(*[snap_of(env, pos, centre[None])] * 2)
+    assert not bool(done)
+    # Oracle: split by distance to the landmark, then scipy within each team.
+    order = np.argsort(np.linalg.norm(pos - np.asarray(centre), axis=-1), kind="stable")
+    cost = 0.0
+    for idx, tgt in ((order[:5], inner), (order[5:], outer)):
+        d = np.linalg.norm(pos[idx][:, None] - np.asarray(tgt)[None], axis=-1)
+        r, c = linear_sum_assignment(d)
+        cost += np.minimum(d[r, c], 2.0).sum()
+    np.testing.assert_allclose(terms["formation"], -cost / 10, rtol=1e-5)
+
+
+def test_pentagon_targets_for_ten():
+    env = swarm_mjx.make("formation", n_agents=20)
+    inner, _ = env.targets(jnp.zeros(2))
+    inner = np.asarray(inner)
+    np.testing.assert_allclose(inner[0], [0.0, 0.5], atol=1e-6)  # a vertex pointing +y
+    np.testing.assert_allclose(np.linalg.norm(inner[0::2], axis=-1), 0.5, atol=1e-6)  # vertices
+    np.testing.assert_allclose(inner[1], (inner[0] + inner[2]) / 2, atol=1e-6)  # edge midpoints
+
+
+def test_soccer_goal_scores_and_near_miss_does_not():
+    env = swarm_mjx.make("soccer", n_agents=4)
+    pos = np.array([[-0.5, 0.0], [-0.5, 0.3], [0.5, 0.0], [0.5, 0.3]])
+    task = jax.jit(env._task)
+    before = snap_of(env, pos, ball=(1.15, 0.1))
+    terms, done, m = task(before, snap_of(env, pos, ball=(1.21, 0.1)))
+    assert bool(done) and m["goal_red"] == 1.0 and m["goal_blue"] == 0.0
+    np.testing.assert_allclose(terms["goal"], [1, 1, -1, -1])
+    terms, done, m = task(before, snap_of(env, pos, ball=(1.21, 0.3)))  # outside the mouth
+    assert not bool(done) and m["goal_red"] == 0.0
+    terms, done, m = task(snap_of(env, pos, ball=(-1.15, 0.0)), snap_of(env, pos, ball=(-1.25, 0.0)))
+    assert bool(done) and m["goal_blue"] == 1.0
+    total = sum(terms.values())
+    np.testing.assert_allclose(total[:2].sum() + total[2:].sum(), 0.0, atol=1e-6)  # zero-sum
+
+
+def test_soccer_mirrored_observations():
+    env = swarm_mjx.make("soccer", n_agents=2)
+    s = snap_of(env, [[-0.5, 0.2], [0.5, 0.2]], ball=(0.1, 0.0))
+    obs = jax.jit(env.observe)(s)
+    # Red and blue mirror images: same own state, same relative entities.
+    np.testing.assert_allclose(obs.self[0], obs.self[1], atol=1e-6)
+    np.testing.assert_allclose(obs.entities[0, 1:], obs.entities[1, 1:], atol=1e-6)
+    ctrl, _ = env.action_to_ctrl(jnp.array([2, 2], jnp.int32))  # "+x" in each own frame
+    np.testing.assert_allclose(ctrl, [[1, 0], [-1, 0]])
+
+
+# ----- bad input ----------------------------------------------------------------------------------
+def test_wrong_action_shape_or_dtype(scene):
+    env, reset, step = jitted(scene)
+    state = reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=r"expected int32 actions of shape \(4,\)"):
+        step(state, jnp.zeros(5, jnp.int32))
+    with pytest.raises(ValueError, match="expected int32"):
+        step(state, jnp.zeros(4, jnp.float32))
+    with pytest.raises(ValueError, match=r"\[0, 5\)"):
+        env.step(state, jnp.array([0, 1, 7, 0], jnp.int32))
+
+
+def test_continuous_clipping_and_nan():
+    env = swarm_mjx.make("coverage", n_agents=3, continuous_actions=True)
+    assert env.num_actions == 2
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    big = jnp.array([[3.0, -7.0], [0.5, 0.2], [-1.5, 1.0]])
+    np.testing.assert_array_equal(step(state, big).data.qpos, step(state, jnp.clip(big, -1, 1)).data.qpos)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(state, big.at[0, 0].set(jnp.nan))
+    # Under jit a NaN cannot raise: it zeroes every control and is flagged.
+    out = step(state, big.at[0, 0].set(jnp.nan))
+    assert out.metrics["invalid_action"] == 1.0
+    np.testing.assert_array_equal(out.data.ctrl, 0.0)
+    np.testing.assert_array_equal(out.data.qpos, step(state, jnp.zeros((3, 2))).data.qpos)
+
+
+# ----- numerical faults ---------------------------------------------------------------------------
+def test_nan_state_ends_episode_with_masked_reward(scene):
+    env, reset, step = jitted(scene)
+    state = reset(jax.random.PRNGKey(0))
+    state = state.replace(data=state.data.replace(qvel=state.data.qvel.at[0].set(jnp.nan)))
+    out = step(state, jnp.zeros(env.n_agents, jnp.int32))
+    assert bool(out.terminated) and out.metrics["unstable"] == 1.0
+    np.testing.assert_array_equal(out.reward, 0.0)
+    assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))

@@ -347,7 +347,9 @@ class SwarmEnv:
         prev, cur = clean(prev), clean(cur)
         terms, done, metrics = self._task(prev, cur)
         reward = sum(terms.values())
-        metrics = {**metrics, **{f"reward/{k}": jnp.mean(v) for k, v in terms.items()}}
+        # Logged from team 0's side: soccer's terms are zero-sum, so a mean over everyone is always 0.
+        first_team = np.asarray(self.team) == 0
+        metrics = {**metrics, **{f"reward/{k}": jnp.mean(v[first_team]) for k, v in terms.items()}}
         metrics["unstable"] = unstable.astype(jnp.float32)
         metrics["invalid_action"] = jnp.asarray(invalid).astype(jnp.float32)
         terminated = done | unstable

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import functools
+import os
+
+# MuJoCo reads MUJOCO_GL at its first import: headless OSMesa for the rendering tests on CPU machines.
+os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import jax
 import pytest

@@ -83,8 +83,8 @@ def test_jit_once_shapes_and_finite(scene):
     jstep = jax.jit(step)
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     n, m = env.n_agents, {"coverage": env.n_agents, "formation": 1, "soccer": 3}[scene]
-    for state in rollout(env, jstep, state, jax.random.PRNGKey(1), 12):
-        obs = state.obs
+    for st in rollout(env, jstep, state, jax.random.PRNGKey(1), 12):
+        obs, state = st.obs, st
         assert obs.self.shape == (n, 4) and obs.self.dtype == jnp.float32
         assert obs.entities.shape == (n, m, 2) and obs.entities.dtype == jnp.float32
         assert obs.adjacency.shape == (n, n) and obs.adjacency.dtype == jnp.bool_

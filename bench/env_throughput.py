@@ -1,0 +1,247 @@
+"""Env throughput of the swarm_mjx scenes beside JaxMARL's MPE, in one process on one device.
+
+    python bench/env_throughput.py                       # all suites, writes bench/results/env_throughput.json
+    python bench/env_throughput.py --suites main --batches 1024 4096
+
+Suites:
+  main     each scene at its default size, batches 1024 / 4096 / 16384, beside JaxMARL simple_spread with
+           the same number of agents and landmarks; ratio ours / theirs.
+  scaling  coverage n = 10, 30, 100, 300 at batch 4096, beside simple_spread n = n.
+  profile  coverage-30 at batch 4096 with one stage changed at a time (substeps, contact model, task, reset).
+Random actions are drawn inside the scan; observations and rewards are folded into a checksum so XLA
+cannot drop them. Compile time is reported apart; memory is XLA's own accounting of the compiled step
+loop (arguments + temporaries), per environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from datetime import date
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+import swarm_mjx
+from swarm_mjx import assign, wrappers
+
+STEPS = 100
+
+
+def _memory(compiled, batch: int) -> dict:
+    try:
+        m = compiled.memory_analysis()
+        total = m.argument_size_in_bytes + m.temp_size_in_bytes + m.output_size_in_bytes
+        return {"bytes_per_env": total / batch, "total_gb": total / 1e9}
+    except Exception:  # noqa: BLE001 -- not every backend reports it
+        return {"bytes_per_env": None, "total_gb": None}
+
+
+def _time(run, init, batch: int, n_agents: int, steps: int) -> dict:
+    t0 = time.perf_counter()
+    compiled = jax.jit(run).lower(init).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(init))  # warm-up
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(compiled(init))
+    dt = time.perf_counter() - t0
+    return {
+        "env_steps_per_s": batch * steps / dt,
+        "agent_steps_per_s": batch * steps * n_agents / dt,
+        "compile_s": compile_s,
+        "checksum_finite": bool(jnp.isfinite(out)),
+        **_memory(compiled, batch),
+    }
+
+
+def ours(scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, env=None, **overrides) -> dict:
+    env = env or swarm_mjx.make(scene, **overrides)
+    benv = wrappers.batch(env, batch, auto_reset=auto_reset)
+    n, k = env.n_agents, env.num_actions
+
+    def run(key):
+        def body(carry, _):
+            state, key, acc = carry
+            key, sub = jax.random.split(key)
+            state = benv.step(state, jax.random.randint(sub, (batch, n), 0, k, jnp.int32))
+            acc = acc + state.obs.self.sum() + state.obs.entities.sum() + state.reward.sum()
+            return (state, key, acc), None
+
+        key, sub = jax.random.split(key)
+        carry = (benv.reset(sub), key, jnp.zeros(()))
+        return jax.lax.scan(body, carry, None, length=steps)[0][2]
+
+    return _time(run, jax.random.PRNGKey(0), batch, n, steps)
+
+
+def jaxmarl_spread(n: int, batch: int, steps: int = STEPS) -> dict:
+    try:
+        import jaxmarl
+    except ImportError:
+        return {"error": "jaxmarl not installed (pip install -e '.[bench]')"}
+    env = jaxmarl.make("MPE_simple_spread_v3", num_agents=n, num_landmarks=n)
+
+    def run(key):
+        def body(carry, _):
+            state, key, acc = carry
+            key, k_act, k_step = jax.random.split(key, 3)
+            acts = jax.random.randint(k_act, (n, batch), 0, 5)
+            actions = {a: acts[i] for i, a in enumerate(env.agents)}
+            obs, state, rew, _, _ = jax.vmap(env.step)(jax.random.split(k_step, batch), state, actions)
+            acc = acc + sum(o.sum() for o in obs.values()) + sum(r.sum() for r in rew.values())
+            return (state, key, acc), None
+
+        key, sub = jax.random.split(key)
+        _, state = jax.vmap(env.reset)(jax.random.split(sub, batch))
+        return jax.lax.scan(body, (state, key, jnp.zeros(())), None, length=steps)[0][2]
+
+    return _time(run, jax.random.PRNGKey(0), batch, n, steps)
+
+
+class _NearestCoverage(swarm_mjx.registry.Coverage):
+    """Profile variant: the reward's optimal assignment replaced by each landmark's nearest agent."""
+
+    def _task(self, prev, cur):
+        dist = jnp.linalg.norm(cur.pos[:, None] - cur.landmarks[None], axis=-1)
+        nearest = dist.min(axis=0)
+        return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}
+
+
+def suite_main(batches, steps):
+    rows = []
+    for scene in swarm_mjx.SCENES:
+        n = swarm_mjx.config_for(scene).n_agents
+        for b in batches:
+            mine, theirs = ours(scene, b, steps), jaxmarl_spread(n, b, steps)
+            ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
+            rows.append(
+                {
+                    "suite": "main",
+                    "scene": scene,
+                    "n_agents": n,
+                    "batch": b,
+                    "ours": mine,
+                    "jaxmarl_spread": theirs,
+                    "ratio": ratio,
+                }
+            )
+            _print(rows[-1])
+    return rows
+
+
+def suite_scaling(steps, batch=4096):
+    rows = []
+    for n in (10, 30, 100, 300):
+        mine, theirs = ours("coverage", batch, steps, n_agents=n), jaxmarl_spread(n, batch, steps)
+        ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
+        rows.append(
+            {
+                "suite": "scaling",
+                "scene": "coverage",
+                "n_agents": n,
+                "batch": batch,
+                "ours": mine,
+                "jaxmarl_spread": theirs,
+                "ratio": ratio,
+            }
+        )
+        _print(rows[-1])
+    return rows
+
+
+def suite_profile(steps, batch=4096):
+    base = swarm_mjx.config_for("coverage")
+    variants = {
+        "default (10 substeps, spring contacts, assignment reward, auto-reset)": {},
+        "1 substep": {"substeps": 1},
+        "5 substeps": {"substeps": 5},
+        "no contacts": {"contact": "none"},
+        "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
+        "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
+        "no auto-reset": {"auto_reset": False},
+    }
+    rows = []
+    for name, kw in variants.items():
+        rows.append(
+            {
+                "suite": "profile",
+                "variant": name,
+                "scene": "coverage",
+                "n_agents": base.n_agents,
+                "batch": batch,
+                "ours": ours("coverage", batch, steps, **kw),
+            }
+        )
+        _print(rows[-1])
+    # The assignment alone, batch x one n = 30 solve, as the reward computes it once per env step.
+    costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, 30, 30))
+    f = jax.jit(jax.vmap(lambda c: assign.assignment_cost(c)[1].sum()))
+    jax.block_until_ready(f(costs))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(costs))
+    rows.append(
+        {
+            "suite": "profile",
+            "variant": "assignment alone (one solve per env)",
+            "batch": batch,
+            "ours": {"env_steps_per_s": batch / (time.perf_counter() - t0)},
+        }
+    )
+    _print(rows[-1])
+    return rows
+
+
+def _fmt(x):
+    return "-" if x is None else f"{x / 1e6:.3f}M"
+
+
+def _print(r):
+    label = r.get("variant") or f"{r['scene']}-{r['n_agents']}"
+    o = r["ours"]
+    line = f"{r['suite']:8s} {label:60s} B={r['batch']:6d} ours {_fmt(o['env_steps_per_s'])} env/s"
+    if "compile_s" in o:
+        line += f" (compile {o['compile_s']:.1f}s, {o['bytes_per_env'] or 0:,.0f} B/env)"
+    if "jaxmarl_spread" in r:
+        t = r["jaxmarl_spread"]
+        line += f" | jaxmarl {_fmt(t.get('env_steps_per_s'))} (compile {t.get('compile_s', 0):.1f}s)"
+        line += f" | ratio {r['ratio']:.2f}" if r["ratio"] else ""
+    print(line, flush=True)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--suites", nargs="+", default=["main", "scaling", "profile"])
+    p.add_argument("--batches", nargs="+", type=int, default=[1024, 4096, 16384])
+    p.add_argument("--steps", type=int, default=STEPS)
+    p.add_argument("--out", type=Path, default=Path("bench/results/env_throughput.json"))
+    args = p.parse_args()
+    dev = jax.devices()[0]
+    meta = {
+        "date": date.today().isoformat(),
+        "device": dev.device_kind,
+        "platform": dev.platform,
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+        "steps": args.steps,
+    }
+    print(meta, flush=True)
+    rows = []
+    for s in args.suites:
+        if s == "main":
+            rows += suite_main(args.batches, args.steps)
+        elif s == "scaling":
+            rows += suite_scaling(args.steps)
+        elif s == "profile":
+            rows += suite_profile(args.steps)
+        else:
+            raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))  # after each suite: keep partials
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

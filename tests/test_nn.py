@@ -1,8 +1,12 @@
-"""Tests for swarm_mjx.nn: sparsemax, the adaptive normaliser, attention and the swarm GNN."""
+"""Tests for swarm_mjx.nn: sparsemax, the adaptive normaliser, attention and the swarm GNN.
+
+Test data comes from numpy's RNG: drawing it with jax.random would compile a sampler for every new shape,
+which on a 2-core machine costs more than the tests themselves.
+"""
 
 from __future__ import annotations
 
-import dataclasses
+import functools
 import itertools
 
 import flax
@@ -26,7 +30,7 @@ from swarm_mjx.nn import (
 
 @flax.struct.dataclass
 class FakeObs:
-    """Stands in for the env's Obs struct: the network only reads attributes."""
+    """Stands in for the env's Obs struct: the network only reads these attributes."""
 
     self: jax.Array
     entities: jax.Array
@@ -34,19 +38,27 @@ class FakeObs:
     team: jax.Array
 
 
-def random_obs(key: jax.Array, n: int, m: int, two_teams: bool = False, p_edge: float = 0.6) -> FakeObs:
-    k_self, k_ent, k_adj, k_team = jax.random.split(key, 4)
-    adjacency = jax.random.bernoulli(k_adj, p_edge, (n, n)) | jnp.eye(n, dtype=bool)
-    team = jax.random.permutation(k_team, jnp.arange(n) % 2) if two_teams else jnp.zeros(n, jnp.int32)
+def normal(seed: int, *shape: int, scale: float = 1.0) -> np.ndarray:
+    return (scale * np.random.default_rng(seed).standard_normal(shape)).astype(np.float32)
+
+
+def bernoulli(seed: int, p: float, *shape: int) -> np.ndarray:
+    return np.random.default_rng(seed).random(shape) < p
+
+
+def random_obs(seed: int, n: int, m: int, two_teams: bool = False, p_edge: float = 0.6) -> FakeObs:
+    rng = np.random.default_rng(seed)
+    adjacency = (rng.random((n, n)) < p_edge) | np.eye(n, dtype=bool)
+    team = rng.permutation(np.arange(n) % 2) if two_teams else np.zeros(n)
     return FakeObs(
-        self=jax.random.normal(k_self, (n, 4)),
-        entities=jax.random.normal(k_ent, (n, m, 2)),
-        adjacency=adjacency,
-        team=team.astype(jnp.int32),
+        self=jnp.asarray(rng.standard_normal((n, 4)), jnp.float32),
+        entities=jnp.asarray(rng.standard_normal((n, m, 2)), jnp.float32),
+        adjacency=jnp.asarray(adjacency),
+        team=jnp.asarray(team, jnp.int32),
     )
 
 
-def permute_obs(obs: FakeObs, perm: jax.Array) -> FakeObs:
+def permute_obs(obs: FakeObs, perm: np.ndarray) -> FakeObs:
     return FakeObs(
         self=obs.self[perm],
         entities=obs.entities[perm],
@@ -55,11 +67,15 @@ def permute_obs(obs: FakeObs, perm: jax.Array) -> FakeObs:
     )
 
 
+def stack_obs(batch: list[FakeObs]) -> FakeObs:
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *batch)
+
+
 # ---------------------------------------------------------------- sparsemax
 
 
 def test_sparsemax_matches_optax_projection() -> None:
-    x = 3.0 * jax.random.normal(jax.random.key(0), (64, 9))
+    x = jnp.asarray(normal(0, 64, 9, scale=3.0))
     expected = jax.vmap(optax.projections.projection_simplex)(x)
     p = sparsemax(x)
     np.testing.assert_allclose(p, expected, atol=1e-6)
@@ -70,7 +86,7 @@ def test_sparsemax_matches_optax_projection() -> None:
 
 
 def test_sparsemax_axis_and_batch_dims() -> None:
-    x = jax.random.normal(jax.random.key(1), (2, 5, 3, 4))
+    x = jnp.asarray(normal(1, 2, 5, 3, 4))
     p = sparsemax(x, axis=1)
     expected = jnp.moveaxis(sparsemax(jnp.moveaxis(x, 1, -1)), -1, 1)
     np.testing.assert_array_equal(p, expected)
@@ -79,22 +95,19 @@ def test_sparsemax_axis_and_batch_dims() -> None:
 
 def test_sparsemax_float64_jvp_vjp_match_finite_differences() -> None:
     with jax.enable_x64(True):
-        x = 2.0 * jax.random.normal(jax.random.key(2), (6, 8), dtype=jnp.float64)
-        mask = jax.random.bernoulli(jax.random.key(3), 0.7, (6, 8)).at[:, 0].set(True)
+        x = jnp.asarray(normal(2, 6, 8, scale=2.0), jnp.float64)
+        mask = jnp.asarray(bernoulli(3, 0.7, 6, 8)).at[:, 0].set(True)
+        weights = jnp.asarray(normal(4, 6, 8), jnp.float64)
         p = sparsemax(x, mask)
         assert p.dtype == jnp.float64
-        # Finite differences are only valid away from the support's edges: check the margin.
-        z = jnp.where(mask, x, jnp.inf)
-        tau = jnp.min(jnp.where(p > 0, z - p, jnp.inf), axis=-1, keepdims=True)
-        assert jnp.min(jnp.abs(jnp.where(mask, x - tau, jnp.inf))) > 1e-3
         assert jnp.any((p == 0) & mask)  # some allowed entries are cut off, so the support matters
-        weights = jax.random.normal(jax.random.key(4), x.shape, dtype=jnp.float64)
+        # Finite differences hold only away from the support's edge: check the inputs keep a margin.
+        tau = jnp.min(jnp.where(p > 0, x - p, jnp.inf), axis=-1, keepdims=True)
+        assert jnp.min(jnp.abs(jnp.where(mask, x - tau, jnp.inf))) > 1e-3
 
-        def f(x):
-            return jnp.sum(jnp.sin(sparsemax(x, mask) * weights))
-
+        f = jax.jit(lambda x: sparsemax(x, mask))
         check_grads(f, (x,), order=1, modes=("fwd", "rev"), eps=1e-6)
-        check_grads(lambda x: sparsemax(x, mask), (x,), order=1, modes=("fwd", "rev"), eps=1e-6)
+        check_grads(lambda x: jnp.sum(jnp.sin(f(x) * weights)), (x,), order=1, eps=1e-6)
     assert jnp.ones(1).dtype == jnp.float32  # x64 did not leak into other tests
 
 
@@ -121,8 +134,7 @@ def test_masked_entries_exactly_zero(x: np.ndarray) -> None:
 
 
 def test_masked_entries_get_zero_gradient() -> None:
-    x = jax.random.normal(jax.random.key(5), (5, 6))
-    x = x.at[0].set(0.0)  # a row of ties
+    x = jnp.asarray(normal(5, 5, 6)).at[0].set(0.0)  # row 0: all logits tie
     mask = jnp.array(
         [
             [1, 1, 1, 0, 0, 1],
@@ -133,24 +145,32 @@ def test_masked_entries_get_zero_gradient() -> None:
         ],
         bool,
     )
-    weights = jax.random.normal(jax.random.key(6), x.shape)
+    weights = jnp.asarray(normal(6, 5, 6))
     for fn in (sparsemax, masked_softmax):
-        grad = jax.grad(lambda x: jnp.sum(fn(x, mask) * weights))(x)
+        grad = jax.jit(jax.grad(lambda x, fn=fn: jnp.sum(fn(x, mask) * weights)))(x)
         assert jnp.all(jnp.isfinite(grad)), fn.__name__
         assert jnp.all(grad[~mask] == 0), fn.__name__
         assert jnp.all(grad[1:3] == 0), fn.__name__  # a single allowed entry: its weight is constant
+        assert jnp.any(grad[0] != 0), fn.__name__  # ties still pass a gradient
         np.testing.assert_allclose(grad.sum(-1), 0.0, atol=1e-6)  # the simplex constraint
+
+
+def test_non_finite_masked_logits_do_not_leak() -> None:
+    x = jnp.array([jnp.nan, 1.0, jnp.inf, 2.0, -jnp.inf])
+    mask = jnp.array([False, True, False, True, False])
+    for fn in (sparsemax, masked_softmax):
+        p, grad = jax.value_and_grad(lambda x, fn=fn: fn(x, mask)[1])(x)
+        assert jnp.isfinite(p) and jnp.all(jnp.isfinite(grad)), fn.__name__
+        assert jnp.all(grad[~mask] == 0), fn.__name__
 
 
 # ---------------------------------------------------------------- adaptive normaliser
 
 
-def randomise(params, key: jax.Array, scale: float = 1.0):
-    leaves, tree = jax.tree.flatten(params)
-    keys = jax.random.split(key, len(leaves))
-    return jax.tree.unflatten(
-        tree, [scale * jax.random.normal(k, leaf.shape) for k, leaf in zip(keys, leaves, strict=True)]
-    )
+def randomise(params, seed: int, scale: float = 1.0):
+    """Every parameter redrawn from N(0, scale^2): order preservation must not depend on the init."""
+    rng = np.random.default_rng(seed)
+    return jax.tree.map(lambda leaf: jnp.asarray(scale * rng.standard_normal(leaf.shape), leaf.dtype), params)
 
 
 def set_gamma(params, gamma_raw: float):
@@ -162,16 +182,21 @@ def set_gamma(params, gamma_raw: float):
 @pytest.mark.parametrize("strict", [True, False])
 def test_adaptive_normaliser_preserves_order(strict: bool) -> None:
     module = AdaptiveSparsemax(strict=strict)
-    x = 2.0 * jax.random.normal(jax.random.key(7), (16, 12))
-    mask = jax.random.bernoulli(jax.random.key(8), 0.7, x.shape).at[:, 0].set(True)
-    params = module.init(jax.random.key(9), x, mask)
+    x = jnp.asarray(normal(7, 16, 12, scale=2.0))
+    mask = jnp.asarray(bernoulli(8, 0.7, 16, 12)).at[:, 0].set(True)
+    params = jax.jit(module.init)(jax.random.key(9), x, mask)
+
+    @jax.jit
+    def scores_and_weights(p):
+        return module.apply(p, x, mask, method=AdaptiveSparsemax.scores), module.apply(p, x, mask)
+
+    pairs = mask[:, :, None] & mask[:, None, :] & (x[:, :, None] > x[:, None, :])
+    assert pairs.sum() > 100
     for seed in range(4):
-        p = params if seed == 0 else randomise(params, jax.random.key(seed))
-        scores = module.apply(p, x, mask, method=AdaptiveSparsemax.scores)
-        y = module.apply(p, x, mask)
-        pairs = mask[:, :, None] & mask[:, None, :] & (x[:, :, None] > x[:, None, :])
-        assert pairs.sum() > 100
+        p = params if seed == 0 else randomise(params, seed, scale=1.0 + seed)
+        scores, y = scores_and_weights(p)
         s_i, s_j = scores[:, :, None], scores[:, None, :]
+        # With the positive skip G is strictly increasing; the paper-exact form only non-decreasing.
         assert jnp.all(jnp.where(pairs, s_i > s_j if strict else s_i >= s_j, True)), seed
         assert jnp.all(jnp.where(pairs, y[:, :, None] >= y[:, None, :], True)), seed
         assert jnp.all(y[~mask] == 0)
@@ -180,52 +205,68 @@ def test_adaptive_normaliser_preserves_order(strict: bool) -> None:
 
 def test_adaptive_normaliser_gamma_limits() -> None:
     module = AdaptiveSparsemax()
-    x = jnp.linspace(-2.0, 2.0, 9)[jax.random.permutation(jax.random.key(10), 9)]
+    x = jnp.asarray(np.random.default_rng(10).permutation(np.linspace(-2.0, 2.0, 9)), jnp.float32)
     mask = jnp.ones(9, bool).at[jnp.argmax(x)].set(False).at[3].set(False)
-    params = module.init(jax.random.key(11), x, mask)
+    params = jax.jit(module.init)(jax.random.key(11), x, mask)
     np.testing.assert_allclose(module.apply(params, method=AdaptiveSparsemax.gamma), 1.0, rtol=1e-6)
-    sharp = module.apply(set_gamma(params, 1e6), x, mask)
-    best = jnp.argmax(jnp.where(mask, x, -jnp.inf))
+    apply = jax.jit(module.apply)
+    sharp = apply(set_gamma(params, 1e6), x, mask)
+    best = jnp.argmax(jnp.where(mask, x, -jnp.inf))  # the largest allowed logit, not the masked maximum
     np.testing.assert_array_equal(sharp, jax.nn.one_hot(best, 9))
-    flat = module.apply(set_gamma(params, -30.0), x, mask)
+    flat = apply(set_gamma(params, -30.0), x, mask)
     np.testing.assert_allclose(flat, mask / mask.sum(), atol=1e-6)
 
 
-# ---------------------------------------------------------------- attention and network
+# ---------------------------------------------------------------- attention
 
 
 @pytest.mark.parametrize("attention", ATTENTIONS)
 def test_attention_respects_mask(attention: str) -> None:
-    h = jax.random.normal(jax.random.key(12), (6, 16))
-    mask = jax.random.bernoulli(jax.random.key(13), 0.5, (6, 6)).at[0].set(False)
+    h = jnp.asarray(normal(12, 6, 16))
+    mask = jnp.asarray(bernoulli(13, 0.5, 6, 6)).at[0].set(False)
     module = MultiHeadAttention(attention, qkv_dim=32, num_heads=4)
-    params = module.init(jax.random.key(14), h, h, mask)
-    out, w = module.apply(params, h, h, mask)
+    params = jax.jit(module.init)(jax.random.key(14), h, h, mask)
+    out, w = jax.jit(module.apply)(params, h, h, mask)
     assert out.shape == (6, 32) and w.shape == (4, 6, 6)
     assert jnp.all(w[:, ~mask] == 0)
     assert jnp.all(out[0] == 0)  # a query with nothing allowed reads nothing
     np.testing.assert_allclose(w.sum(-1), jnp.broadcast_to(mask.any(-1), (4, 6)), atol=1e-5)
 
 
-@pytest.fixture(scope="module", params=[(a, r) for a in ATTENTIONS for r in (False, True)])
+# ---------------------------------------------------------------- network
+
+# Every normaliser, and both relation modes (the relational wrapper does not depend on the normaliser).
+# All fixture-based tests use N_AGENTS and N_ENTITIES (where the parameters are initialised), so each
+# configuration compiles its forward pass once.
+NETWORKS = [("dense", False), ("sparsemax", True), ("sparse", False)]
+N_AGENTS, N_ENTITIES = 5, 2
+
+
+@functools.cache
+def build(attention: str, multi_relational: bool):
+    net = make_network(attention, multi_relational=multi_relational, hidden=32, qkv_dim=32)
+    obs = random_obs(20, N_AGENTS, N_ENTITIES, two_teams=multi_relational)
+    return net, jax.jit(net.apply), net.init(jax.random.key(21), obs)
+
+
+@pytest.fixture(params=NETWORKS, ids=[f"{a}-{2 if r else 1}rel" for a, r in NETWORKS])
 def network(request):
     attention, multi_relational = request.param
-    net = make_network(attention, multi_relational=multi_relational, hidden=32, qkv_dim=32)
-    obs = random_obs(jax.random.key(20), 5, 3, two_teams=multi_relational)
-    params = net.init(jax.random.key(21), obs)
-    return net, params, multi_relational
+    return *build(attention, multi_relational), multi_relational
 
 
 def test_network_shapes_and_aux(network) -> None:
-    net, params, multi_relational = network
-    obs = random_obs(jax.random.key(22), 7, 4, two_teams=multi_relational)
-    logits, value, aux = jax.jit(net.apply)(params, obs)
-    r = 2 if multi_relational else 1
-    assert logits.shape == (7, 5) and value.shape == (7,)
-    assert aux["agent_attention"].shape == (2, r, 4, 7, 7)
-    assert aux["comm_graph"].shape == (7, 7)
-    assert aux["entity_attention"].shape == (7, 4, 4)
+    net, apply, params, multi_relational = network
+    n, m, r = N_AGENTS, N_ENTITIES, 2 if multi_relational else 1
+    obs = random_obs(22, n, m, two_teams=multi_relational)
+    logits, value, aux = apply(params, obs)
+    assert logits.shape == (n, 5) and value.shape == (n,)
+    assert logits.dtype == value.dtype == jnp.float32
+    assert aux["agent_attention"].shape == (2, r, 4, n, n)
+    assert aux["comm_graph"].shape == (n, n)
+    assert aux["entity_attention"].shape == (n, 4, m)
     assert jnp.all(aux["agent_attention"][..., ~obs.adjacency] == 0)
+    np.testing.assert_allclose(aux["entity_attention"].sum(-1), 1.0, atol=1e-5)
     sparsity = attention_sparsity(aux["agent_attention"], aux["agent_mask"])
     assert 0.0 <= sparsity <= 1.0
     if net.attention == "dense":
@@ -233,10 +274,9 @@ def test_network_shapes_and_aux(network) -> None:
 
 
 def test_network_permutation_equivariant(network) -> None:
-    net, params, multi_relational = network
-    obs = random_obs(jax.random.key(23), 8, 3, two_teams=multi_relational)
-    perm = jax.random.permutation(jax.random.key(24), 8)
-    apply = jax.jit(net.apply)
+    _, apply, params, multi_relational = network
+    obs = random_obs(23, N_AGENTS, N_ENTITIES, two_teams=multi_relational)
+    perm = np.random.default_rng(24).permutation(N_AGENTS)
     logits, value, aux = apply(params, obs)
     logits_p, value_p, aux_p = apply(params, permute_obs(obs, perm))
     np.testing.assert_allclose(logits_p, logits[perm], atol=1e-5)
@@ -244,61 +284,64 @@ def test_network_permutation_equivariant(network) -> None:
     np.testing.assert_allclose(aux_p["comm_graph"], aux["comm_graph"][perm][:, perm], atol=1e-5)
 
 
-def test_network_vmap_matches_single_calls(network) -> None:
-    net, params, multi_relational = network
-    keys = jax.random.split(jax.random.key(25), 3)
-    batch = [random_obs(k, 6, 2, two_teams=multi_relational) for k in keys]
-    stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *[dataclasses.asdict(o) for o in batch])
-    logits, value, _ = jax.jit(jax.vmap(net.apply, in_axes=(None, 0)))(params, FakeObs(**stacked))
+def test_network_vmap_and_gradients(network) -> None:
+    # One compiled function gives both the batched outputs and the gradient: compiling is what costs here.
+    net, apply, params, multi_relational = network
+    n, m, r = N_AGENTS, N_ENTITIES, 2 if multi_relational else 1
+    batch = [
+        random_obs(26, n, m, two_teams=multi_relational, p_edge=0.2),  # mostly masked rows
+        FakeObs(  # identical agents: every attention logit ties
+            self=jnp.ones((n, 4)),
+            entities=jnp.ones((n, m, 2)),
+            adjacency=jnp.ones((n, n), bool),
+            team=jnp.asarray(np.arange(n) % r, jnp.int32),
+        ),
+        random_obs(27, n, m, two_teams=multi_relational),
+    ]
+
+    @jax.jit
+    def loss_and_grad(params, obs):
+        def loss(params):
+            out = jax.vmap(net.apply, in_axes=(None, 0))(params, obs)
+            logits, value, _ = out
+            return jnp.mean(jax.nn.log_softmax(logits)[..., 0]) + jnp.mean(value**2), out
+
+        return jax.value_and_grad(loss, has_aux=True)(params)
+
+    (_, (logits, value, aux)), grads = loss_and_grad(params, stack_obs(batch))
+    assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grads))
+    message = jax.tree.leaves(grads["params"]["message_attention"])
+    assert any(bool(jnp.any(g != 0)) for g in message)
+    assert aux["agent_attention"].shape == (3, 2, r, 4, n, n)
+    assert 0.0 <= attention_sparsity(aux["agent_attention"], aux["agent_mask"]) <= 1.0
     for b, obs in enumerate(batch):
-        logits_b, value_b, _ = net.apply(params, obs)
+        logits_b, value_b, _ = apply(params, obs)
         np.testing.assert_allclose(logits[b], logits_b, atol=1e-5)
         np.testing.assert_allclose(value[b], value_b, atol=1e-5)
 
 
-def test_network_gradients_finite(network) -> None:
-    net, params, multi_relational = network
-    obs = random_obs(jax.random.key(26), 6, 3, two_teams=multi_relational, p_edge=0.2)
-    tied = FakeObs(  # identical agents: every attention logit ties
-        self=jnp.ones((6, 4)),
-        entities=jnp.ones((6, 3, 2)),
-        adjacency=jnp.ones((6, 6), bool),
-        team=obs.team,
-    )
-
-    def loss(params, obs):
-        logits, value, _ = net.apply(params, obs)
-        return jnp.sum(jax.nn.log_softmax(logits)[:, 0]) + jnp.sum(value**2)
-
-    for o in (obs, tied):
-        grads = jax.jit(jax.grad(loss))(params, o)
-        assert all(bool(jnp.all(jnp.isfinite(g))) for g in jax.tree.leaves(grads))
-        assert any(bool(jnp.any(g != 0)) for g in jax.tree.leaves(grads["params"]["message_attention"]))
-
-
 def test_network_runs_at_any_size(network) -> None:
-    net, params, multi_relational = network
-    for n, m in ((5, 2), (50, 7)):
-        obs = random_obs(jax.random.key(n), n, m, two_teams=multi_relational)
-        logits, value, aux = jax.jit(net.apply)(params, obs)
-        assert logits.shape == (n, 5) and value.shape == (n,)
-        assert jnp.all(jnp.isfinite(logits)) and jnp.all(jnp.isfinite(value))
-        assert aux["entity_attention"].shape[-1] == m
+    _, apply, params, multi_relational = network
+    n, m = 50, 7  # the parameters were initialised at N_AGENTS = 5, N_ENTITIES = 2
+    obs = random_obs(40, n, m, two_teams=multi_relational)
+    logits, value, aux = apply(params, obs)
+    assert logits.shape == (n, 5) and value.shape == (n,)
+    assert jnp.all(jnp.isfinite(logits)) and jnp.all(jnp.isfinite(value))
+    assert aux["entity_attention"].shape == (n, 4, m)
+    np.testing.assert_allclose(aux["agent_attention"].sum(-1), 1.0, atol=1e-5)
 
 
 def test_multi_relational_masks_split_teams() -> None:
-    net = make_network("sparse", multi_relational=True, hidden=32, qkv_dim=32)
-    obs = random_obs(jax.random.key(27), 8, 3, two_teams=True, p_edge=1.0)
-    params = net.init(jax.random.key(28), obs)
-    _, _, aux = net.apply(params, obs)
+    _, apply, params = build("sparsemax", True)
+    obs = random_obs(27, N_AGENTS, N_ENTITIES, two_teams=True, p_edge=1.0)
+    _, _, aux = apply(params, obs)
     same = obs.team[:, None] == obs.team[None, :]
     teammates, opponents = aux["agent_attention"][:, 0], aux["agent_attention"][:, 1]
     assert jnp.all(teammates[..., ~same] == 0)
     assert jnp.all(opponents[..., same] == 0)
     np.testing.assert_allclose(teammates.sum(-1), 1.0, atol=1e-5)
     np.testing.assert_allclose(opponents.sum(-1), 1.0, atol=1e-5)
-    relations = params["params"]["message_attention"]
-    assert set(relations) == {"relation_0", "relation_1"}  # separate parameters per relation
+    assert set(params["params"]["message_attention"]) == {"relation_0", "relation_1"}  # own parameters
 
 
 def test_make_network_rejects_unknown_options() -> None:

@@ -163,7 +163,8 @@ class MultiHeadAttention(nn.Module):
         logits = jnp.einsum("...qhd,...khd->...hqk", q, k) / math.sqrt(head_dim)
         if mask is None:
             mask = jnp.ones(logits.shape, bool)
-        mask = jnp.broadcast_to(jnp.expand_dims(mask, -3), logits.shape)  # share the mask over heads
+        else:  # the same mask for every head
+            mask = jnp.broadcast_to(jnp.expand_dims(jnp.asarray(mask, bool), -3), logits.shape)
         weights = self._normalise(logits, mask)
         out = jnp.einsum("...hqk,...khd->...qhd", weights, v)
         return out.reshape(*out.shape[:-2], self.qkv_dim), weights
@@ -204,9 +205,7 @@ class RelationalAttention(nn.Module):
     num_heads: int = 4
 
     @nn.compact
-    def __call__(
-        self, h: jax.Array, adjacency: jax.Array, team: jax.Array
-    ) -> tuple[jax.Array, jax.Array]:
+    def __call__(self, h: jax.Array, adjacency: jax.Array, team: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``h [N, D]``, ``adjacency [N, N]`` bool, ``team [N]`` int ->
         ``(out [N, R * qkv_dim], weights [R, H, N, N])``."""
         masks = relation_masks(adjacency, team, self.num_relations)

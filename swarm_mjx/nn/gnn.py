@@ -102,7 +102,7 @@ class SwarmGNN(nn.Module):
             ``entity_mask`` bool ``[N, 1, M]``: the allowed entities, broadcastable likewise.
         """
         check_attention(self.attention)
-        x_self = jnp.asarray(getattr(obs, "self"), jnp.float32)
+        x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
         adjacency = jnp.asarray(obs.adjacency, bool)
         team = jnp.asarray(obs.team)
@@ -156,9 +156,7 @@ def attention_sparsity(weights: jax.Array, mask: jax.Array) -> jax.Array:
     return (zeros / jnp.maximum(jnp.sum(mask), 1)).astype(jnp.float32)
 
 
-def make_network(
-    attention: str, num_actions: int = 5, multi_relational: bool = False, **kw: Any
-) -> SwarmGNN:
+def make_network(attention: str, num_actions: int = 5, multi_relational: bool = False, **kw: Any) -> SwarmGNN:
     """Build the GNN with the given normaliser; ``kw`` sets other ``SwarmGNN`` fields (hidden, ...).
 
     Raises:

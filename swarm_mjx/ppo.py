@@ -1,0 +1,280 @@
+"""PPO in JAX for the swarm scenes: ``make_train(config, env, network) -> Trainer``.
+
+The rollout-and-update loop is jitted whole: ``Trainer.update(state)`` runs ``updates_per_call``
+updates (``lax.scan`` over updates, rollout steps, epochs and minibatches) with no Python inside, and
+``jax.vmap`` over a leading seed axis trains several seeds in one call. The CLI calls it in chunks only
+to log, checkpoint and handle signals between them.
+
+Shapes: T rollout steps, B environments, N agents, A actions. Every agent of a team shares the network's
+parameters; in soccer the two teams share them too (self-play), which the mirrored observations allow.
+Minibatches are drawn over (step, env) pairs, so each sample carries one environment's whole agent graph.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+
+from swarm_mjx import wrappers
+from swarm_mjx.env import Obs
+from swarm_mjx.nn import attention_sparsity
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyperparameters (the SPEC's learner); sizes of the batch are static."""
+
+    num_envs: int = 2048
+    """Environments stepped in parallel (B)."""
+    num_steps: int = 32
+    """Rollout steps per environment per update (T)."""
+    total_steps: int = 20_000_000
+    """Environment steps (B x T x updates) to train for."""
+    update_epochs: int = 4
+    num_minibatches: int = 8
+    learning_rate: float = 3e-4
+    anneal_lr: bool = False
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    vf_coef: float = 0.5
+    ent_coef: float = 0.01
+    max_grad_norm: float = 0.5
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_updates(self) -> int:
+        return max(1, self.total_steps // self.steps_per_update)
+
+    def validate(self) -> None:
+        if self.num_envs * self.num_steps % self.num_minibatches:
+            raise ValueError(
+                f"num_envs * num_steps ({self.num_envs * self.num_steps}) must be divisible by "
+                f"num_minibatches ({self.num_minibatches})"
+            )
+
+
+class Transition(NamedTuple):
+    obs: Obs  # leaves [T, B, N, ...]
+    action: jax.Array  # [T, B, N]
+    log_prob: jax.Array  # [T, B, N]
+    value: jax.Array  # [T, B, N]
+    next_value: jax.Array  # [T, B, N] value of the step's last observation (bootstraps truncation)
+    reward: jax.Array  # [T, B, N]
+    terminated: jax.Array  # [T, B]
+    done: jax.Array  # [T, B] terminated or truncated
+    sparsity: jax.Array  # [T] fraction of exact zeros in the allowed attention weights
+
+
+class RunnerState(NamedTuple):
+    params: Any
+    opt_state: Any
+    env_state: Any
+    key: jax.Array
+    update: jax.Array  # int32 updates done
+
+
+class Batch(NamedTuple):
+    obs: Obs
+    action: jax.Array
+    log_prob: jax.Array
+    value: jax.Array
+    advantage: jax.Array
+    target: jax.Array
+
+
+def compute_gae(reward, value, next_value, terminated, done, gamma: float, lam: float):
+    """Generalised advantage estimation with bootstrapping on truncation.
+
+    Args:
+      reward, value, next_value: [T, B, N]. ``next_value[t]`` is V of the observation that ended step
+        t: the next step's observation, or the episode's final observation when step t ended it.
+      terminated, done: [T, B] bool. A terminated step bootstraps from nothing; a truncated one
+        (done but not terminated) bootstraps from ``next_value``; neither carries the advantage over
+        into the next episode.
+    Returns:
+      (advantages, returns), each [T, B, N].
+    """
+    term = terminated[..., None].astype(reward.dtype)
+    cont = 1.0 - done[..., None].astype(reward.dtype)
+    delta = reward + gamma * (1.0 - term) * next_value - value
+
+    def back(adv_next, x):
+        d, c = x
+        adv = d + gamma * lam * c * adv_next
+        return adv, adv
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, cont), reverse=True)
+    return adv, adv + value
+
+
+def ppo_loss(params, apply_fn, batch: Batch, cfg: PPOConfig):
+    """Clipped policy and value losses and the entropy bonus over a minibatch [M, N, ...]."""
+    logits, value, _ = jax.vmap(lambda o: apply_fn(params, o))(batch.obs)
+    log_p = jax.nn.log_softmax(logits)
+    log_prob = jnp.take_along_axis(log_p, batch.action[..., None], axis=-1)[..., 0]
+    ratio = jnp.exp(log_prob - batch.log_prob)
+    adv = (batch.advantage - batch.advantage.mean()) / (batch.advantage.std() + 1e-8)
+    policy_loss = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv).mean()
+    v_clipped = batch.value + jnp.clip(value - batch.value, -cfg.clip_eps, cfg.clip_eps)
+    value_loss = 0.5 * jnp.maximum((value - batch.target) ** 2, (v_clipped - batch.target) ** 2).mean()
+    entropy = -(jnp.exp(log_p) * log_p).sum(-1).mean()
+    total = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy
+    stats = {
+        "loss/policy": policy_loss,
+        "loss/value": value_loss,
+        "loss/entropy": entropy,
+        "loss/approx_kl": ((ratio - 1) - jnp.log(ratio)).mean(),
+        "loss/clip_frac": (jnp.abs(ratio - 1) > cfg.clip_eps).mean(),
+    }
+    return total, stats
+
+
+def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+    """Adam after global-norm clipping; a step with a non-finite gradient is skipped entirely."""
+    lr = cfg.learning_rate
+    if cfg.anneal_lr:
+        total = cfg.num_updates * cfg.update_epochs * cfg.num_minibatches
+        lr = optax.linear_schedule(cfg.learning_rate, 0.0, total)
+    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+    return optax.apply_if_finite(tx, max_consecutive_errors=1_000_000)
+
+
+class Trainer(NamedTuple):
+    """What ``make_train`` returns. All functions are pure; ``update`` is jitted."""
+
+    config: PPOConfig
+    env: Any  # the batched, auto-resetting env
+    network: nn.Module
+    optimizer: optax.GradientTransformation
+    init: Any  # key -> RunnerState
+    update: Any  # RunnerState -> (RunnerState, metrics); ``updates_per_call`` updates
+    updates_per_call: int
+
+
+def rollout(runner: RunnerState, env, apply_fn, num_steps: int):
+    """Collect ``num_steps`` steps from every env with the current policy. Returns (runner, Transition)."""
+
+    def one(carry, _):
+        env_state, key = carry
+        key, k_act = jax.random.split(key)
+        logits, value, aux = jax.vmap(lambda o: apply_fn(runner.params, o))(env_state.obs)
+        action = jax.random.categorical(k_act, logits).astype(jnp.int32)
+        log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[..., None], axis=-1)[..., 0]
+        nxt = env.step(env_state, action)
+        _, next_value, _ = jax.vmap(lambda o: apply_fn(runner.params, o))(nxt.info["final_obs"])
+        sparsity = attention_sparsity(aux["agent_attention"], aux["agent_mask"])
+        tr = Transition(
+            env_state.obs,
+            action,
+            log_prob,
+            value,
+            next_value,
+            nxt.reward,
+            nxt.terminated,
+            nxt.terminated | nxt.truncated,
+            sparsity,
+        )
+        return (nxt, key), (tr, nxt)
+
+    (env_state, key), (traj, states) = jax.lax.scan(one, (runner.env_state, runner.key), None, num_steps)
+    return runner._replace(env_state=env_state, key=key), traj, states
+
+
+def update_epoch(params, opt_state, key, batch: Batch, apply_fn, optimizer, cfg: PPOConfig):
+    """One pass over ``batch`` (leaves [S, N, ...], S = T*B samples) in shuffled minibatches."""
+    perm = jax.random.permutation(key, batch.action.shape[0])
+    shaped = jax.tree.map(lambda x: x[perm].reshape(cfg.num_minibatches, -1, *x.shape[1:]), batch)
+
+    def one(carry, mb):
+        params, opt_state = carry
+        (_, stats), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, apply_fn, mb, cfg)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        params = optax.apply_updates(params, updates)
+        stats["grad_norm"] = optax.global_norm(grads)
+        return (params, opt_state), stats
+
+    (params, opt_state), stats = jax.lax.scan(one, (params, opt_state), shaped)
+    return params, opt_state, jax.tree.map(jnp.mean, stats)
+
+
+def _episode_metrics(traj: Transition, states) -> dict:
+    """Means over the episodes that ended in this rollout (NaN where none did)."""
+    done = traj.done.astype(jnp.float32)  # [T, B]
+    count = done.sum()
+    per = lambda x: jnp.where(count > 0, (x * done).sum() / jnp.maximum(count, 1), jnp.nan)  # noqa: E731
+    out = {
+        "episodes": count,
+        "episode/return": per(states.info["final_return"].mean(-1)),
+        "episode/length": per(states.info["final_length"].astype(jnp.float32)),
+    }
+    for k in ("success", "goal_red", "goal_blue", "unstable"):
+        if k in states.metrics:
+            out[f"episode/{k}"] = per(states.metrics[k])
+    return out
+
+
+def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int = 1) -> Trainer:
+    """Build the trainer for ``env`` (an unbatched SwarmEnv) and ``network`` (a flax module).
+
+    ``trainer.init(key)`` makes a RunnerState; ``trainer.update(state)`` runs ``updates_per_call``
+    updates and returns per-update metrics [updates_per_call]. Both vmap over a leading seed axis.
+    """
+    config.validate()
+    benv = wrappers.batch(env, config.num_envs)
+    optimizer = make_optimizer(config)
+    apply_fn = network.apply
+
+    def init(key) -> RunnerState:
+        k_env, k_net, key = jax.random.split(key, 3)
+        env_state = benv.reset(k_env)
+        one_obs = jax.tree.map(lambda x: x[0], env_state.obs)
+        params = network.init(k_net, one_obs)
+        return RunnerState(params, optimizer.init(params), env_state, key, jnp.zeros((), jnp.int32))
+
+    def one_update(runner: RunnerState, _):
+        runner, traj, states = rollout(runner, benv, apply_fn, config.num_steps)
+        adv, target = compute_gae(
+            traj.reward, traj.value, traj.next_value, traj.terminated, traj.done, config.gamma, config.gae_lambda
+        )
+        flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  [T, B, ...] -> [T*B, ...]
+        batch = Batch(
+            jax.tree.map(flat, traj.obs),
+            flat(traj.action),
+            flat(traj.log_prob),
+            flat(traj.value),
+            flat(adv),
+            flat(target),
+        )
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            params, opt_state, stats = update_epoch(params, opt_state, key, batch, apply_fn, optimizer, config)
+            return (params, opt_state), stats
+
+        key, sub = jax.random.split(runner.key)
+        (params, opt_state), stats = jax.lax.scan(
+            epoch, (runner.params, runner.opt_state), jax.random.split(sub, config.update_epochs)
+        )
+        metrics = {
+            **jax.tree.map(jnp.mean, stats),
+            **_episode_metrics(traj, states),
+            "reward_per_step": traj.reward.mean(),
+            "attention_sparsity": traj.sparsity.mean(),
+            "skipped_updates": opt_state.notfinite_count.astype(jnp.float32),
+        }
+        runner = RunnerState(params, opt_state, runner.env_state, key, runner.update + 1)
+        return runner, metrics
+
+    def update(runner: RunnerState):
+        return jax.lax.scan(one_update, runner, None, updates_per_call)
+
+    return Trainer(config, benv, network, optimizer, jax.jit(init), jax.jit(update), updates_per_call)

@@ -1,0 +1,190 @@
+"""Run folders: config, metrics, checkpoints and plots.
+
+A run folder holds ``config.json`` (the resolved settings), ``metrics.jsonl`` (one line per update),
+``tb/`` (TensorBoard events), ``checkpoints/`` (orbax: atomic, the latest two kept), and at the end
+``learning_curve.png``, ``attention.png``, ``eval.json`` and ``rollout.mp4``. Nothing here unpickles:
+checkpoints are arrays restored into a template built from the config, and the config is JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+from typing import Any
+
+import chex
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+
+
+def _plain(x):
+    """JSON-safe: arrays to lists, NaN/inf to None."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray | jax.Array):
+        return _plain(np.asarray(x).tolist())
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def write_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_plain(obj), indent=1))
+    tmp.replace(path)  # atomic: a kill leaves the old file or the new one
+
+
+def read_json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path} not found: is this a swarm_mjx run folder?") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from err
+
+
+class MetricsLog:
+    """Appends one JSON line per update (flushed at once, so a kill loses at most the line being written)
+    and mirrors scalars to TensorBoard."""
+
+    def __init__(self, run_dir: Path):
+        self.path = run_dir / "metrics.jsonl"
+        self._file = self.path.open("a")
+        try:
+            from tensorboardX import SummaryWriter
+
+            self._tb = SummaryWriter(str(run_dir / "tb"))
+        except ImportError:  # optional
+            self._tb = None
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._file.write(json.dumps(_plain(row)) + "\n")
+        self._file.flush()
+        if self._tb is not None:
+            for k, v in row.items():
+                if isinstance(v, list) and v and all(isinstance(x, float | int) for x in v):
+                    v = float(np.nanmean(v)) if not all(np.isnan(v)) else None
+                if isinstance(v, float | int) and v is not None and math.isfinite(v):
+                    self._tb.add_scalar(k, v, row["env_steps"])
+
+    def close(self) -> None:
+        self._file.close()
+        if self._tb is not None:
+            self._tb.close()
+
+
+def read_metrics(run_dir: Path) -> list[dict]:
+    """The rows of ``metrics.jsonl``; a last line cut short by a kill is skipped."""
+    rows = []
+    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+class Checkpoints:
+    """Orbax ``CheckpointManager`` over ``run_dir/checkpoints``: saves are atomic (written to a temporary
+    folder, then renamed), so a half-written checkpoint left by a kill is never seen as a step."""
+
+    def __init__(self, run_dir: Path, max_to_keep: int = 2):
+        self.dir = (run_dir / "checkpoints").absolute()
+        options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+        self._mngr = ocp.CheckpointManager(self.dir, options=options)
+
+    def latest(self) -> int | None:
+        return self._mngr.latest_step()
+
+    def save(self, step: int, tree) -> None:
+        chex.assert_tree_all_finite(_floats(tree))  # never checkpoint NaN parameters
+        self._mngr.save(step, args=ocp.args.StandardSave(_by_path(tree)))
+
+    def restore(self, template, step: int | None = None):
+        """Restore into the structure of ``template``; errors name the folder and what differs."""
+        step = self.latest() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"no checkpoint in {self.dir}")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _by_path(template))
+        try:
+            flat = self._mngr.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as err:  # noqa: BLE001 -- orbax raises many types; all mean "does not match"
+            raise ValueError(
+                f"checkpoint {self.dir / str(step)} does not match this run's configuration "
+                f"(shapes or structure differ, or the files are damaged): {type(err).__name__}: {err}"
+            ) from err
+        leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+        out = [flat.get(jax.tree_util.keystr(p), x) for p, x in leaves]
+        return jax.tree_util.tree_unflatten(treedef, out)
+
+    def wait(self) -> None:
+        self._mngr.wait_until_finished()
+
+    def close(self) -> None:
+        self._mngr.wait_until_finished()
+        self._mngr.close()
+
+
+def _by_path(tree) -> dict:
+    """{path: leaf} for the non-empty leaves (orbax cannot save zero-size arrays; mjx.Data has some)."""
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {jax.tree_util.keystr(p): x for p, x in leaves if np.size(x) > 0}
+
+
+def _floats(tree):
+    return [x for x in jax.tree.leaves(tree) if np.issubdtype(np.asarray(x).dtype, np.floating)]
+
+
+# ----- plots ---------------------------------------------------------------------------------------
+def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
+    """Reward per step and success rate (or goals) against env steps; mean and spread over seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.array([r["env_steps"] for r in rows])
+    keys = [k for k in ("reward_per_step", "episode/success", "episode/goal_red", "attention_sparsity") if k in rows[0]]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.5 * len(keys), 3.4), squeeze=False)
+    for ax, k in zip(axes[0], keys, strict=True):
+        y = np.array([[np.nan if v is None else v for v in np.atleast_1d(r[k])] for r in rows], float)
+        with warnings.catch_warnings():  # updates in which no episode ended are NaN: gaps in the curve
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean, std = np.nanmean(y, 1), np.nanstd(y, 1)
+        ax.plot(x, mean)
+        ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+        ax.set_xlabel("env steps")
+        ax.set_title(k)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_attention(attention: np.ndarray, order: np.ndarray, boundaries: list[int], path: Path, title: str) -> None:
+    """Heatmap of a mean attention matrix [N, N] with agents reordered by ``order`` and team boundaries drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    a = np.asarray(attention)[np.ix_(order, order)]
+    fig, ax = plt.subplots(figsize=(4.6, 4.0))
+    im = ax.imshow(a, cmap="viridis", vmin=0)
+    for b in boundaries:
+        ax.axhline(b - 0.5, color="w", lw=1)
+        ax.axvline(b - 0.5, color="w", lw=1)
+    ax.set_xlabel("attended agent j")
+    ax.set_ylabel("agent i")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,137 @@
+"""PPO: GAE by hand, an update that moves and stays finite, NaN gradients rejected, exact resume, learning floor."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+import swarm_mjx
+from swarm_mjx import evaluate, ppo, runs
+from swarm_mjx.nn import make_network
+
+CFG = ppo.PPOConfig(num_envs=4, num_steps=8, num_minibatches=2, update_epochs=2, total_steps=4 * 8 * 4)
+
+
+def test_gae_matches_hand_computation():
+    g, lam = 0.9, 0.8
+    # One env, one agent, 4 steps; step 1 truncates (bootstrap from next_value), step 3 terminates.
+    r = jnp.array([1.0, 2.0, 0.5, -1.0])[:, None, None]
+    v = jnp.array([0.5, 1.0, 0.2, 0.3])[:, None, None]
+    nv = jnp.array([1.0, 4.0, 0.3, 9.0])[:, None, None]  # value of each step's final observation
+    term = jnp.array([False, False, False, True])[:, None]
+    done = jnp.array([False, True, False, True])[:, None]
+    adv, ret = ppo.compute_gae(r, v, nv, term, done, g, lam)
+    d = [1 + g * 1.0 - 0.5, 2 + g * 4.0 - 1.0, 0.5 + g * 0.3 - 0.2, -1 - 0.3]
+    a3 = d[3]
+    a2 = d[2] + g * lam * a3
+    a1 = d[1]  # episode ended at step 1: nothing flows back across it
+    a0 = d[0] + g * lam * a1
+    np.testing.assert_allclose(adv[:, 0, 0], [a0, a1, a2, a3], rtol=1e-6)
+    np.testing.assert_allclose(ret, adv + v, rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    env = swarm_mjx.make("coverage", n_agents=3)
+    return ppo.make_train(CFG, env, make_network("sparse", hidden=32))
+
+
+def test_one_update_changes_params_and_stays_finite(trainer):
+    state = trainer.init(jax.random.PRNGKey(0))
+    new, metrics = trainer.update(state)
+    before, after = jax.tree.leaves(state.params), jax.tree.leaves(new.params)
+    assert any(not np.array_equal(a, b) for a, b in zip(before, after, strict=True))
+    assert all(np.all(np.isfinite(x)) for x in after)
+    assert int(new.update) == 1 and metrics["skipped_updates"][0] == 0
+    for k in ("loss/policy", "loss/value", "loss/entropy", "reward_per_step", "attention_sparsity"):
+        assert np.isfinite(metrics[k]).all(), k
+
+
+def test_nan_gradients_never_reach_the_params(trainer):
+    params = trainer.init(jax.random.PRNGKey(0)).params
+    opt_state = trainer.optimizer.init(params)
+    nan_grads = jax.tree.map(lambda x: jnp.full_like(x, jnp.nan), params)
+    updates, opt_state = trainer.optimizer.update(nan_grads, opt_state, params)
+    new = optax.apply_updates(params, updates)
+    for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(new), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert int(opt_state.notfinite_count) == 1
+
+
+def test_checkpoint_refuses_nan_params(tmp_path, trainer):
+    state = trainer.init(jax.random.PRNGKey(0))
+    bad = state._replace(params=jax.tree.map(lambda x: x * jnp.nan, state.params))
+    with pytest.raises(AssertionError):
+        runs.Checkpoints(tmp_path).save(1, bad)
+
+
+def test_resume_is_bitwise_exact(tmp_path, trainer):
+    straight = trainer.init(jax.random.PRNGKey(1))
+    for _ in range(4):
+        straight, _ = trainer.update(straight)
+    state = trainer.init(jax.random.PRNGKey(1))
+    for _ in range(2):
+        state, _ = trainer.update(state)
+    ck = runs.Checkpoints(tmp_path)
+    ck.save(2, state)
+    ck.close()
+    template = trainer.init(jax.random.PRNGKey(99))  # any state of the right structure
+    state = runs.Checkpoints(tmp_path).restore(template)
+    for _ in range(2):
+        state, _ = trainer.update(state)
+    for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(state), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_mismatched_checkpoint_is_a_clear_error(tmp_path, trainer):
+    ck = runs.Checkpoints(tmp_path)
+    ck.save(1, trainer.init(jax.random.PRNGKey(0)))
+    ck.close()
+    other = ppo.make_train(CFG, swarm_mjx.make("coverage", n_agents=5), make_network("sparse", hidden=32))
+    with pytest.raises(ValueError, match=r"checkpoints/1 does not match"):
+        runs.Checkpoints(tmp_path).restore(other.init(jax.random.PRNGKey(0)))
+
+
+def test_half_written_checkpoint_is_ignored(tmp_path, trainer):
+    ck = runs.Checkpoints(tmp_path)
+    ck.save(1, trainer.init(jax.random.PRNGKey(0)))
+    ck.close()
+    # What a kill mid-save leaves: orbax's temporary folder, never renamed to a step.
+    (tmp_path / "checkpoints" / "2.orbax-checkpoint-tmp-123").mkdir()
+    assert runs.Checkpoints(tmp_path).latest() == 1
+
+
+def test_cross_play_scores_reproduce_the_paper():
+    table = {
+        "sparse": {"sparse": (48, 0, 2), "dense": (15, 0, 35), "MAAC": (26, 0, 24)},
+        "dense": {"sparse": (9, 1, 40), "dense": (5, 0, 45), "MAAC": (3, 0, 47)},
+        "MAAC": {"sparse": (7, 0, 43), "dense": (2, 0, 48), "MAAC": (3, 0, 47)},
+    }
+    scores = evaluate.scores_from_table(table)
+    assert {k: v["overall"] for k, v in scores.items()} == {"sparse": 26, "dense": -6, "MAAC": -20}
+    assert scores["sparse"]["win_red"] == 41 and scores["sparse"]["win_blue"] == 1
+
+
+def test_learning_floor_coverage_3():
+    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin."""
+    env = swarm_mjx.make("coverage", n_agents=3, episode_length=25)
+    cfg = ppo.PPOConfig(
+        num_envs=16, num_steps=25, num_minibatches=4, update_epochs=4, total_steps=16 * 25 * 40, learning_rate=1e-3
+    )
+    net = make_network("sparse", hidden=64)
+    tr = ppo.make_train(cfg, env, net, updates_per_call=20)
+    state = tr.init(jax.random.PRNGKey(0))
+    for _ in range(cfg.num_updates // 20):
+        state, _ = tr.update(state)
+    trained = evaluate.evaluate(env, net, state.params, jax.random.PRNGKey(5), 32)["reward_per_step"]
+
+    rand = evaluate._episodes(
+        env, lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32), jax.random.PRNGKey(5), 32
+    )
+    alive = rand["alive"]
+    random_rps = float((rand["reward"] * alive).sum() / alive.sum())
+    # Rewards are negative distances: the trained policy should cut the random one's by at least 30%.
+    assert trained > 0.7 * random_rps, (trained, random_rps)

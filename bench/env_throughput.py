@@ -77,7 +77,17 @@ def ours(scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, en
     return _time(run, jax.random.PRNGKey(0), batch, n, steps)
 
 
+_JAXMARL_CACHE: dict = {}
+
+
 def jaxmarl_spread(n: int, batch: int, steps: int = STEPS) -> dict:
+    """JaxMARL simple_spread with n agents and n landmarks (measured once per (n, batch, steps))."""
+    if (n, batch, steps) not in _JAXMARL_CACHE:
+        _JAXMARL_CACHE[(n, batch, steps)] = _jaxmarl_spread(n, batch, steps)
+    return _JAXMARL_CACHE[(n, batch, steps)]
+
+
+def _jaxmarl_spread(n: int, batch: int, steps: int) -> dict:
     try:
         import jaxmarl
     except ImportError:
@@ -110,11 +120,12 @@ class _NearestCoverage(swarm_mjx.registry.Coverage):
         return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}
 
 
-def suite_main(batches, steps):
+def suite_main(batches, steps, all_batches_for=("coverage",)):
+    """Each scene at its default size; the full batch sweep for ``all_batches_for``, 4096 for the rest."""
     rows = []
     for scene in swarm_mjx.SCENES:
         n = swarm_mjx.config_for(scene).n_agents
-        for b in batches:
+        for b in batches if scene in all_batches_for else [x for x in batches if x == 4096] or batches[:1]:
             mine, theirs = ours(scene, b, steps), jaxmarl_spread(n, b, steps)
             ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
             rows.append(
@@ -132,9 +143,9 @@ def suite_main(batches, steps):
     return rows
 
 
-def suite_scaling(steps, batch=4096):
+def suite_scaling(steps, batch=4096, sizes=(10, 30, 100, 300)):
     rows = []
-    for n in (10, 30, 100, 300):
+    for n in sizes:
         mine, theirs = ours("coverage", batch, steps, n_agents=n), jaxmarl_spread(n, batch, steps)
         ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
         rows.append(
@@ -216,6 +227,8 @@ def main() -> None:
     p.add_argument("--suites", nargs="+", default=["main", "scaling", "profile"])
     p.add_argument("--batches", nargs="+", type=int, default=[1024, 4096, 16384])
     p.add_argument("--steps", type=int, default=STEPS)
+    p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
+    p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
     p.add_argument("--out", type=Path, default=Path("bench/results/env_throughput.json"))
     args = p.parse_args()
     dev = jax.devices()[0]
@@ -231,9 +244,9 @@ def main() -> None:
     rows = []
     for s in args.suites:
         if s == "main":
-            rows += suite_main(args.batches, args.steps)
+            rows += suite_main(args.batches, args.steps, args.all_batches_for)
         elif s == "scaling":
-            rows += suite_scaling(args.steps)
+            rows += suite_scaling(args.steps, sizes=args.sizes)
         elif s == "profile":
             rows += suite_profile(args.steps)
         else:

@@ -45,6 +45,9 @@ class PPOConfig:
     vf_coef: float = 0.5
     ent_coef: float = 0.01
     max_grad_norm: float = 0.5
+    reward_scale: float = 0.1
+    """Rewards are multiplied by this for learning (logged rewards stay raw): returns of O(1) keep the
+    value loss from swamping the shared trunk's clipped gradient."""
 
     @property
     def steps_per_update(self) -> int:
@@ -243,7 +246,13 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
     def one_update(runner: RunnerState, _):
         runner, traj, states = rollout(runner, benv, apply_fn, config.num_steps)
         adv, target = compute_gae(
-            traj.reward, traj.value, traj.next_value, traj.terminated, traj.done, config.gamma, config.gae_lambda
+            traj.reward * config.reward_scale,
+            traj.value,
+            traj.next_value,
+            traj.terminated,
+            traj.done,
+            config.gamma,
+            config.gae_lambda,
         )
         flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  [T, B, ...] -> [T*B, ...]
         batch = Batch(

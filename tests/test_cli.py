@@ -75,3 +75,16 @@ def test_existing_run_folder_is_not_overwritten(smoke_run):
     out, _ = smoke_run
     proc = _run("train/ppo_mjx.py", "--preset", "smoke", "--scene", "soccer", "--out", str(out))
     assert proc.returncode != 0 and "--resume" in proc.stderr
+
+
+def test_crossplay_table(smoke_run, tmp_path):
+    out, _ = smoke_run
+    proc = _run(
+        "train/crossplay.py", str(out), str(out), "--names", "a", "b", "--episodes", "3", "--out", str(tmp_path / "cp")
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((tmp_path / "cp.json").read_text())
+    for red in ("a", "b"):
+        for blue in ("a", "b"):
+            assert sum(result["table"][red][blue]) == 3
+    assert "| red \\ blue |" in (tmp_path / "cp.md").read_text()

@@ -227,6 +227,7 @@ def main() -> None:
     p.add_argument("--suites", nargs="+", default=["main", "scaling", "profile"])
     p.add_argument("--batches", nargs="+", type=int, default=[1024, 4096, 16384])
     p.add_argument("--steps", type=int, default=STEPS)
+    p.add_argument("--profile-batch", type=int, default=4096, help="batch of the profile and scaling suites")
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
     p.add_argument("--out", type=Path, default=Path("bench/results/env_throughput.json"))
@@ -246,9 +247,9 @@ def main() -> None:
         if s == "main":
             rows += suite_main(args.batches, args.steps, args.all_batches_for)
         elif s == "scaling":
-            rows += suite_scaling(args.steps, sizes=args.sizes)
+            rows += suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
-            rows += suite_profile(args.steps)
+            rows += suite_profile(args.steps, batch=args.profile_batch)
         else:
             raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile")
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import evaluate, ppo, runs
+from swarm_mjx import evaluate, ppo, runs, sharding
 from swarm_mjx.nn import make_network
 
 
@@ -63,6 +63,8 @@ class TrainArgs:
     """Write rollout.mp4 of a greedy episode at the end."""
     updates_per_call: int | None = None
     """Updates per jitted call (logging and checkpoints happen between calls)."""
+    devices: int | None = None
+    """Devices to shard the environments over (data parallel); default: all local devices."""
 
 
 PRESETS = {
@@ -138,6 +140,7 @@ def resolve(args: TrainArgs) -> dict:
         "eval_episodes": pick("eval_episodes"),
         "video": args.video,
         "updates_per_call": per_call,
+        "devices": args.devices,
         "small_run": name == "cpu",
     }
 
@@ -223,6 +226,10 @@ def run(args: TrainArgs) -> Path:
         (run_dir / "metrics.jsonl").write_text("".join(runs.json.dumps(r) + "\n" for r in kept))
         wall0 = kept[-1]["wall_time"] if kept else 0.0
         print(f"resumed {run_dir} at update {done}", flush=True)
+    mesh = sharding.data_mesh(settings.get("devices"))
+    if mesh.devices.size > 1:
+        runner = sharding.shard_runner(runner, mesh, cfg.num_envs, batch_axis=1)  # axis 0: seeds
+        print(f"environments sharded over {mesh.devices.size} devices", flush=True)
     log = runs.MetricsLog(run_dir)
     done = int(np.asarray(runner.update)[0])
     total = cfg.num_updates

@@ -206,7 +206,9 @@ def suite_profile(steps, batch=4096):
 
 
 def _fmt(x):
-    return "-" if x is None else f"{x / 1e6:.3f}M"
+    if x is None:
+        return "-"
+    return f"{x / 1e6:.3f}M" if x >= 1e5 else f"{x / 1e3:.2f}k"
 
 
 def _print(r):

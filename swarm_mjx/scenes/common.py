@@ -15,16 +15,7 @@ def compose_arena(env: SwarmEnv, agent_rgba) -> mujoco.MjSpec:
     cfg = env.config
     spec = compose.load_part("arena", env.name)
     spec.modelname = env.name
-    compose.add_agents(
-        spec,
-        compose.load_part("agent", env.name),
-        env.agent_names,
-        radius=cfg.agent_radius,
-        mass=cfg.agent_mass,
-        damping=cfg.agent_damping,
-        force=cfg.force,
-        rgba=agent_rgba,
-    )
+    compose.add_agents(spec, env.agent_names, cfg, agent_rgba, env.name)
     landmark = compose.load_part("landmark", env.name)
     for i in range(env.n_landmarks):
         compose.attach_body(spec, landmark, f"landmark_{i}/", z=0.002)

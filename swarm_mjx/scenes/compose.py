@@ -37,17 +37,18 @@ def attach_body(spec: mujoco.MjSpec, part: mujoco.MjSpec, prefix: str, z: float)
     spec.attach(part.copy(), prefix=prefix, frame=frame)
 
 
-def add_agents(spec, part, names, *, radius, mass, damping, force, rgba) -> None:
-    """Attach one agent per name (prefix ``<name>/``), with the config's physical constants."""
+def add_agents(spec: mujoco.MjSpec, names, config, rgba, scene: str) -> None:
+    """Attach one agent per name (prefix ``<name>/``) with the config's radius, mass, damping and force."""
+    part = load_part("agent", scene)
     for name, colour in zip(names, rgba, strict=True):
-        attach_body(spec, part, f"{name}/", z=radius)
+        attach_body(spec, part, f"{name}/", z=config.agent_radius)
         geom = spec.geom(f"{name}/body")
-        geom.size[0] = radius
-        geom.mass = mass
+        geom.size[0] = config.agent_radius
+        geom.mass = config.agent_mass
         geom.rgba = colour
         for axis in ("x", "y"):
-            spec.joint(f"{name}/{axis}").damping[0] = damping
-            spec.actuator(f"{name}/f{axis}").gear[0] = force
+            spec.joint(f"{name}/{axis}").damping[0] = config.agent_damping
+            spec.actuator(f"{name}/f{axis}").gear[0] = config.force
 
 
 def set_options(spec: mujoco.MjSpec, timestep: float, contact: str, max_geom_pairs: int) -> None:

@@ -79,16 +79,7 @@ class Soccer(SwarmEnv):
         spec = compose.load_part("pitch", self.name)
         spec.modelname = self.name
         rgba = [RED_RGBA] * self.n_per_team + [BLUE_RGBA] * self.n_per_team
-        compose.add_agents(
-            spec,
-            compose.load_part("agent", self.name),
-            self.agent_names,
-            radius=cfg.agent_radius,
-            mass=cfg.agent_mass,
-            damping=cfg.agent_damping,
-            force=cfg.force,
-            rgba=rgba,
-        )
+        compose.add_agents(spec, self.agent_names, cfg, rgba, self.name)
         compose.attach_body(spec, compose.load_part("ball", self.name), "ball/", z=cfg.ball_radius)
         ball = spec.geom("ball/body")
         ball.size[0], ball.mass = cfg.ball_radius, cfg.ball_mass

@@ -9,7 +9,7 @@ __all__ = ["SCENES", "EnvConfig", "Obs", "State", "SwarmEnv", "config_for", "mak
 
 def __getattr__(name: str):
     # Optional parts load on first use, so `import swarm_mjx` needs neither pettingzoo nor mediapy.
-    if name in ("pettingzoo", "wrappers", "cpu", "render", "nn", "ppo", "evaluate"):
+    if name in ("pettingzoo", "wrappers", "cpu", "render", "nn", "ppo", "evaluate", "maac", "sharding", "train"):
         import importlib
 
         return importlib.import_module(f"swarm_mjx.{name}")

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import types
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -43,10 +42,10 @@ import numpy as np
 import optax
 
 import swarm_mjx
-from swarm_mjx import runs, train, wrappers
+from swarm_mjx import wrappers
 from swarm_mjx.env import Obs
 from swarm_mjx.nn import masked_softmax
-from swarm_mjx.ppo import _episode_metrics
+from swarm_mjx.ppo import episode_metrics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,7 +366,7 @@ def gradient_step(learner: Learner, key, buffer: Buffer, r_stats, apply_fn, opti
     )
     updates, critic_opt = critic_tx.update(grads, learner.critic_opt, critic_p)
     params = _with_part(learner.params, "critic", optax.apply_updates(critic_p, updates))
-    stats["grad_norm/critic"] = optax.global_norm(grads)
+    stats["grad_norm/critic"] = optax.tree.norm(grads)
 
     # Every agent's action is sampled from the current policy; the critic then scores each agent's
     # alternatives with the others' sampled actions held fixed.
@@ -389,7 +388,7 @@ def gradient_step(learner: Learner, key, buffer: Buffer, r_stats, apply_fn, opti
     (_, p_stats), grads = jax.value_and_grad(actor_loss, has_aux=True)(actor_p)
     updates, actor_opt = actor_tx.update(grads, learner.actor_opt, actor_p)
     params = _with_part(params, "actor", optax.apply_updates(actor_p, updates))
-    stats = {**stats, **p_stats, "grad_norm/policy": optax.global_norm(grads)}
+    stats = {**stats, **p_stats, "grad_norm/policy": optax.tree.norm(grads)}
     target = soft_update(learner.target_params, params, cfg.tau)
     return Learner(params, target, actor_opt, critic_opt), stats
 
@@ -476,11 +475,11 @@ def make_train(config: MAACConfig, env, updates_per_call: int = 1) -> Trainer:
         # Before learning starts the round only collects (computed and discarded: vmap-friendly, and cheap).
         ready = buffer.size >= config.learning_starts
         learner = jax.tree.map(lambda a, b: jnp.where(ready, a, b), after, before)
-        ends = _episode_metrics(types.SimpleNamespace(done=done), types.SimpleNamespace(info=info, metrics=env_metrics))
+        ends = episode_metrics(done, info, env_metrics)
         metrics = {
             **{k: jnp.where(ready, v.mean(), jnp.nan) for k, v in stats.items()},
             **ends,
-            "reward_per_step": traj.reward.mean(),
+            "reward_per_step": traj.reward[..., np.asarray(env.team) == 0].mean(),  # team 0 (zero-sum soccer)
             "buffer_size": buffer.size.astype(jnp.float32),
             "reward_std": r_stats[1],
             "skipped_updates": (learner.actor_opt.notfinite_count + learner.critic_opt.notfinite_count).astype(
@@ -502,6 +501,7 @@ def checkpointable(runner: RunnerState) -> RunnerState:
 
 
 # ----- the run folder (train/maac_mjx.py) -----------------------------------------------------------
+# ``swarm_mjx.train`` and ``runs`` sit above the learners (train imports ppo), so they load on first use.
 @dataclasses.dataclass(frozen=True)
 class MAACArgs:
     """Train swarm policies with MAAC on MuJoCo MJX. Unset values come from --preset and the machine."""
@@ -571,6 +571,8 @@ _CONFIG_FLAGS = ("num_envs", "rollout_steps", "gradient_steps", "total_steps", "
 
 def resolve(args: MAACArgs) -> dict:
     """Every setting of the run, explicit flags over the preset over the defaults; JSON-able."""
+    from swarm_mjx import train
+
     name = args.preset if args.preset != "default" else ("gpu" if train.on_gpu() else "cpu")
     preset = PRESETS[name]
     pick = lambda k: getattr(args, k, None) if getattr(args, k, None) is not None else preset.get(k)  # noqa: E731
@@ -609,6 +611,8 @@ def build(settings: dict):
 
 def run(args: MAACArgs) -> Path:
     """Train, checkpoint after every jitted chunk, stop cleanly on a signal; then evaluate and film."""
+    from swarm_mjx import runs, train
+
     settings = resolve(args)
     run_dir = args.out or Path("runs") / f"{args.scene}-maac-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     if (run_dir / "checkpoints").exists() and any((run_dir / "checkpoints").iterdir()):
@@ -647,6 +651,8 @@ def run(args: MAACArgs) -> Path:
 
 def load_run(run_dir: Path):
     """(env, network, params of seed 0, settings) of a MAAC run folder's latest checkpoint."""
+    from swarm_mjx import runs
+
     settings = runs.read_json(Path(run_dir) / "config.json")
     env, net, _, trainer = build(settings)
     keys = jax.random.split(jax.random.PRNGKey(0), settings["num_seeds"])

@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from swarm_mjx import wrappers
@@ -202,26 +203,29 @@ def update_epoch(params, opt_state, key, batch: Batch, apply_fn, optimizer, cfg:
         (_, stats), grads = jax.value_and_grad(ppo_loss, has_aux=True)(params, apply_fn, mb, cfg)
         updates, opt_state = optimizer.update(grads, opt_state, params)
         params = optax.apply_updates(params, updates)
-        stats["grad_norm"] = optax.global_norm(grads)
+        stats["grad_norm"] = optax.tree.norm(grads)
         return (params, opt_state), stats
 
     (params, opt_state), stats = jax.lax.scan(one, (params, opt_state), shaped)
     return params, opt_state, jax.tree.map(jnp.mean, stats)
 
 
-def _episode_metrics(traj: Transition, states) -> dict:
-    """Means over the episodes that ended in this rollout (NaN where none did)."""
-    done = traj.done.astype(jnp.float32)  # [T, B]
+def episode_metrics(done, info: dict, metrics: dict) -> dict:
+    """Means over the episodes that ended in a rollout (NaN where none did).
+
+    ``done`` [T, B]; ``info`` and ``metrics`` the auto-reset env's, stacked over the rollout.
+    """
+    done = done.astype(jnp.float32)
     count = done.sum()
     per = lambda x: jnp.where(count > 0, (x * done).sum() / jnp.maximum(count, 1), jnp.nan)  # noqa: E731
     out = {
         "episodes": count,
-        "episode/return": per(states.info["final_return"].mean(-1)),
-        "episode/length": per(states.info["final_length"].astype(jnp.float32)),
+        "episode/return": per(info["final_return"].mean(-1)),
+        "episode/length": per(info["final_length"].astype(jnp.float32)),
     }
     for k in ("success", "goal_red", "goal_blue", "unstable"):
-        if k in states.metrics:
-            out[f"episode/{k}"] = per(states.metrics[k])
+        if k in metrics:
+            out[f"episode/{k}"] = per(metrics[k])
     return out
 
 
@@ -235,6 +239,7 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
     benv = wrappers.batch(env, config.num_envs)
     optimizer = make_optimizer(config)
     apply_fn = network.apply
+    first_team = np.asarray(env.team) == 0
 
     def init(key) -> RunnerState:
         k_env, k_net, key = jax.random.split(key, 3)
@@ -275,8 +280,9 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
         )
         metrics = {
             **jax.tree.map(jnp.mean, stats),
-            **_episode_metrics(traj, states),
-            "reward_per_step": traj.reward.mean(),
+            **episode_metrics(traj.done, states.info, states.metrics),
+            # Team 0's side: soccer's rewards are zero-sum, so a mean over both teams is always 0.
+            "reward_per_step": traj.reward[..., first_team].mean(),
             "attention_sparsity": traj.sparsity.mean(),
             "skipped_updates": opt_state.notfinite_count.astype(jnp.float32),
         }

@@ -321,6 +321,10 @@ def film(env, net, params, path: Path, key, steps: int | None = None) -> Path:
 def load_run(run_dir: Path):
     """(env, network, params of seed 0, settings) of a run folder's latest checkpoint."""
     settings = runs.read_json(Path(run_dir) / "config.json")
+    if settings.get("algo") == "maac":
+        from swarm_mjx import maac  # MAAC's runs carry their own network and checkpoint layout
+
+        return maac.load_run(run_dir)
     env, net, _, trainer = build(settings)
     template = jax.eval_shape(jax.vmap(trainer.init), jax.random.split(jax.random.PRNGKey(0), settings["num_seeds"]))
     template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)

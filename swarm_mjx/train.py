@@ -86,6 +86,7 @@ PRESETS = {
         num_minibatches=4,
         hidden=64,
         eval_episodes=16,
+        learning_rate=1e-3,  # a few updates only: the faster rate of the learning-floor test
     ),
     "paper": dict(
         num_envs=32,

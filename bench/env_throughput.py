@@ -170,6 +170,7 @@ def suite_profile(steps, batch=4096):
         "1 substep": {"substeps": 1},
         "5 substeps": {"substeps": 5},
         "no contacts": {"contact": "none"},
+        "dense Jacobian / mass matrix instead of sparse": {"jacobian": "dense"},
         "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
         "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
         "no auto-reset": {"auto_reset": False},

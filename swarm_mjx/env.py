@@ -56,6 +56,9 @@ class EnvConfig:
     contact_damping: float = 20.0
     max_geom_pairs: int = 0
     """For contact='mjx': MJX's cap on candidate geom pairs (0: no cap)."""
+    jacobian: str = "sparse"
+    """MuJoCo's mass-matrix/Jacobian layout: 'sparse' (default: every agent is its own 2-dof tree, so the
+    sparse factorisation is trivial; 1.4-2.0x faster than 'dense' per step on the CPU), 'dense' or 'auto'."""
 
     def validate(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 1:
@@ -64,6 +67,8 @@ class EnvConfig:
             raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
         if self.substeps < 1:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
+        if self.jacobian not in ("sparse", "dense", "auto"):
+            raise ValueError(f"jacobian must be one of 'sparse', 'dense', 'auto', got {self.jacobian!r}")
         if self.contact not in ("spring", "mjx", "none"):
             raise ValueError(f"contact must be one of 'spring', 'mjx', 'none', got {self.contact!r}")
         if self.comm_radius is not None and self.comm_radius <= 0:
@@ -125,7 +130,7 @@ class SwarmEnv:
         self.config = config
         self._validate_scene()
         spec = self._compose()
-        compose.set_options(spec, config.timestep, config.contact, config.max_geom_pairs)
+        compose.set_options(spec, config.timestep, config.contact, config.max_geom_pairs, config.jacobian)
         self.mj_model: mujoco.MjModel = compose.compile_spec(spec, self.name)
         self.mj_spec = spec  # the composed scene; ``to_xml()`` gives MJCF for MuJoCo's viewer
         # CPU MuJoCo would silently reset a diverging state; we detect and surface it instead.

@@ -51,17 +51,26 @@ def add_agents(spec: mujoco.MjSpec, names, config, rgba, scene: str) -> None:
             spec.actuator(f"{name}/f{axis}").gear[0] = config.force
 
 
-def set_options(spec: mujoco.MjSpec, timestep: float, contact: str, max_geom_pairs: int) -> None:
+JACOBIANS = {
+    "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
+    "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+    "auto": mujoco.mjtJacobian.mjJAC_AUTO,
+}
+
+
+def set_options(spec: mujoco.MjSpec, timestep: float, contact: str, max_geom_pairs: int, jacobian: str) -> None:
     """Physics options chosen by measurement (docs/BENCHMARKS.md).
 
-    Euler with eulerdamp off (the damping is far from stiff at dt = 0.01 s), a dense Jacobian (MuJoCo's
-    "auto" turns sparse at nv >= 60), Newton with one iteration for the optional MJX contacts, and the
-    constraint pipeline disabled entirely unless MJX contacts are asked for.
+    Euler with eulerdamp off (the damping is far from stiff at dt = 0.01 s); a sparse mass matrix by default
+    (each agent is an independent 2-dof tree: MuJoCo's docs advise dense for contact-heavy models, but
+    with no constraint rows the dense 2n x 2n factorisation is pure overhead, 1.4-2.0x on the CPU); Newton
+    with one iteration for the optional MJX contacts; the constraint pipeline disabled entirely unless MJX
+    contacts are asked for.
     """
     opt = spec.option
     opt.timestep = timestep
     opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
-    opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+    opt.jacobian = JACOBIANS[jacobian]
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
     opt.iterations = 1
     opt.ls_iterations = 4

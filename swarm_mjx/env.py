@@ -171,6 +171,11 @@ class SwarmEnv:
         self._landmark_mocap = np.array(
             [m.body(f"landmark_{i}/landmark").mocapid[0] for i in range(self.n_landmarks)], dtype=np.int32
         )
+        # Every contact body (agents, then the ball): computed once, used by every substep.
+        self._body_qpos, self._body_dof = self._agent_qpos, self._agent_dof
+        if self.has_ball:
+            self._body_qpos = np.concatenate([self._agent_qpos, self._ball_qpos[None]])
+            self._body_dof = np.concatenate([self._agent_dof, self._ball_dof[None]])
         radius = [self.config.agent_radius] * self.config.n_agents
         passes = [False] * self.config.n_agents
         if self.has_ball:
@@ -313,11 +318,8 @@ class SwarmEnv:
         nv = self.mj_model.nv
         if self.config.contact != "spring":
             return xp.zeros(nv, dtype=xp.float32) if xp is jnp else np.zeros(nv)
-        qpos_idx, dof_idx = self._agent_qpos, self._agent_dof
-        if self.has_ball:
-            qpos_idx = np.concatenate([qpos_idx, self._ball_qpos[None]])
-            dof_idx = np.concatenate([dof_idx, self._ball_dof[None]])
-        pos, vel = qpos[qpos_idx], qvel[dof_idx]
+        dof_idx = self._body_dof
+        pos, vel = qpos[self._body_qpos], qvel[dof_idx]
         k, c = self.config.contact_stiffness, self.config.contact_damping
         force = contact.pair_forces(pos, vel, xp.asarray(self._body_radius), k, c, xp)
         if self.walls is not None:

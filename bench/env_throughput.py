@@ -120,25 +120,28 @@ class _NearestCoverage(swarm_mjx.registry.Coverage):
         return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}
 
 
+def _side_by_side(suite: str, scene: str, n: int, batch: int, steps: int, **overrides) -> dict:
+    """One row: our scene and JaxMARL simple_spread with n agents and landmarks, and their ratio."""
+    mine, theirs = ours(scene, batch, steps, **overrides), jaxmarl_spread(n, batch, steps)
+    ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
+    return {
+        "suite": suite,
+        "scene": scene,
+        "n_agents": n,
+        "batch": batch,
+        "ours": mine,
+        "jaxmarl_spread": theirs,
+        "ratio": ratio,
+    }
+
+
 def suite_main(batches, steps, all_batches_for=("coverage",)):
     """Each scene at its default size; the full batch sweep for ``all_batches_for``, 4096 for the rest."""
     rows = []
     for scene in swarm_mjx.SCENES:
         n = swarm_mjx.config_for(scene).n_agents
         for b in batches if scene in all_batches_for else [x for x in batches if x == 4096] or batches[:1]:
-            mine, theirs = ours(scene, b, steps), jaxmarl_spread(n, b, steps)
-            ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
-            rows.append(
-                {
-                    "suite": "main",
-                    "scene": scene,
-                    "n_agents": n,
-                    "batch": b,
-                    "ours": mine,
-                    "jaxmarl_spread": theirs,
-                    "ratio": ratio,
-                }
-            )
+            rows.append(_side_by_side("main", scene, n, b, steps))
             _print(rows[-1])
     return rows
 
@@ -146,19 +149,7 @@ def suite_main(batches, steps, all_batches_for=("coverage",)):
 def suite_scaling(steps, batch=4096, sizes=(10, 30, 100, 300)):
     rows = []
     for n in sizes:
-        mine, theirs = ours("coverage", batch, steps, n_agents=n), jaxmarl_spread(n, batch, steps)
-        ratio = mine["env_steps_per_s"] / theirs["env_steps_per_s"] if "env_steps_per_s" in theirs else None
-        rows.append(
-            {
-                "suite": "scaling",
-                "scene": "coverage",
-                "n_agents": n,
-                "batch": batch,
-                "ours": mine,
-                "jaxmarl_spread": theirs,
-                "ratio": ratio,
-            }
-        )
+        rows.append(_side_by_side("scaling", "coverage", n, batch, steps, n_agents=n))
         _print(rows[-1])
     return rows
 

@@ -65,7 +65,8 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
 
     Returns ``success_rate`` (coverage, formation), ``goal_red`` / ``goal_blue`` / ``draw`` rates (soccer,
     one network playing both sides), ``reward_per_step`` (mean over the steps each episode lived),
-    ``episode_length``, and ``attention`` [L?]: the mean communication graph [N, N] of episode 0.
+    ``episode_length``, ``attention``: the mean communication graph [N, N] of episode 0, and ``final_pos``
+    [N, 2]: that episode's last agent positions (to group agents in plots).
     """
     rec = _episodes(env, greedy_policy(network, params), key, num_episodes)
     alive = rec["alive"].astype(np.float64)  # [T, E]

@@ -30,7 +30,6 @@ pairs the adjacency forbids), so ``evaluate``, cross-play and the video treat it
 from __future__ import annotations
 
 import dataclasses
-import time
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Literal, NamedTuple
@@ -625,25 +624,11 @@ def run(args: MAACArgs) -> Path:
     keys = jax.random.split(jax.random.PRNGKey(settings["seed"]), settings["num_seeds"])
     runner = jax.jit(jax.vmap(trainer.init))(keys)
     update = jax.jit(jax.vmap(trainer.update))
-    ckpt, log = runs.Checkpoints(run_dir), runs.MetricsLog(run_dir)
-    done, total, t0, t_chunk0, steps0 = 0, cfg.num_updates, time.perf_counter(), None, 0
-    with train._StopFlag() as flag:
-        while done < total and not flag.stop:
-            runner, metrics = update(runner)
-            jax.block_until_ready(runner.update)
-            if t_chunk0 is None:  # the first call compiles: rates count from its end
-                t_chunk0, steps0 = time.perf_counter(), settings["updates_per_call"]
-            rows = train._rows(metrics, done, cfg, time.perf_counter() - t0)
-            for row in rows:
-                log.write(row)
-            done += settings["updates_per_call"]
-            ckpt.save(done, checkpointable(runner))
-            train._progress(done, total, cfg, rows[-1], t_chunk0, steps0, settings["num_seeds"])
-    ckpt.close()
-    log.close()
-    runs.plot_learning_curve(runs.read_metrics(run_dir), run_dir / "learning_curve.png", f"{args.scene} maac")
-    if flag.stop:
-        print(f"stopped at round {done}/{total} (checkpoint saved; MAAC runs do not resume)", flush=True)
+    runner, done, stopped = train.train_loop(
+        run_dir, settings, cfg, update, runner, runs.Checkpoints(run_dir), checkpointable=checkpointable
+    )
+    if stopped:
+        print(f"stopped at round {done}/{cfg.num_updates} (checkpoint saved; MAAC runs do not resume)", flush=True)
         return run_dir
     train.finish(run_dir, settings, env, net, runner)
     return run_dir

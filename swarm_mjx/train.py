@@ -9,6 +9,7 @@ policy and writes the learning curve, the attention heatmap and an MP4 with the 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import signal
 import time
@@ -224,41 +225,49 @@ def run(args: TrainArgs) -> Path:
             if (run_dir / "metrics.jsonl").exists()
             else []
         )
-        (run_dir / "metrics.jsonl").write_text("".join(runs.json.dumps(r) + "\n" for r in kept))
+        (run_dir / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in kept))
         wall0 = kept[-1]["wall_time"] if kept else 0.0
         print(f"resumed {run_dir} at update {done}", flush=True)
     mesh = sharding.data_mesh(settings.get("devices"))
     if mesh.devices.size > 1:
         runner = sharding.shard_runner(runner, mesh, cfg.num_envs, batch_axis=1)  # axis 0: seeds
         print(f"environments sharded over {mesh.devices.size} devices", flush=True)
+    runner, done, stopped = train_loop(
+        run_dir, settings, cfg, update, runner, ckpt, int(np.asarray(runner.update)[0]), wall0
+    )
+    if stopped:
+        print(f"stopped at update {done}/{cfg.num_updates}; resume with --resume {run_dir}", flush=True)
+        return run_dir
+    finish(run_dir, settings, env, net, runner)
+    return run_dir
+
+
+def train_loop(run_dir, settings, cfg, update, runner, ckpt, done=0, wall0=0.0, checkpointable=lambda r: r):
+    """The chunked loop shared by the learners: ``update`` (a jitted call of ``updates_per_call`` updates,
+    vmapped over seeds) until ``cfg.num_updates``, a metrics row per update, a checkpoint and a progress
+    line per call, a clean stop on SIGINT/SIGTERM; then the learning curve. Returns (runner, done, stopped).
+    """
     log = runs.MetricsLog(run_dir)
-    done = int(np.asarray(runner.update)[0])
-    total = cfg.num_updates
+    per_call, total = settings["updates_per_call"], cfg.num_updates
     t0, t_chunk0, steps0 = time.perf_counter(), None, done
-    stopped = False
     with _StopFlag() as flag:
         while done < total and not flag.stop:
             runner, metrics = update(runner)
             jax.block_until_ready(runner.update)
             if t_chunk0 is None:  # the first call includes compilation: time from its end
-                t_chunk0, steps0 = time.perf_counter(), done + settings["updates_per_call"]
-            wall = wall0 + time.perf_counter() - t0
-            for row in _rows(metrics, done, cfg, wall):
+                t_chunk0, steps0 = time.perf_counter(), done + per_call
+            rows = _rows(metrics, done, cfg, wall0 + time.perf_counter() - t0)
+            for row in rows:
                 log.write(row)
-            done = int(np.asarray(runner.update)[0])
-            ckpt.save(done, runner)
-            _progress(done, total, cfg, row, t_chunk0, steps0, settings["num_seeds"])
-        stopped = flag.stop
+            done += per_call
+            ckpt.save(done, checkpointable(runner))
+            _progress(done, total, cfg, rows[-1], t_chunk0, steps0, settings["num_seeds"])
     ckpt.close()
     log.close()
     rows = runs.read_metrics(run_dir)
     if rows:
         runs.plot_learning_curve(rows, run_dir / "learning_curve.png", f"{settings['scene']} {settings['attention']}")
-    if stopped:
-        print(f"stopped at update {done}/{total}; resume with --resume {run_dir}", flush=True)
-        return run_dir
-    finish(run_dir, settings, env, net, runner)
-    return run_dir
+    return runner, done, flag.stop
 
 
 def _progress(done, total, cfg, row, t_start, steps0, seeds) -> None:

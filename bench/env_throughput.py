@@ -8,6 +8,9 @@ Suites:
            the same number of agents and landmarks; ratio ours / theirs.
   scaling  coverage n = 10, 30, 100, 300 at batch 4096, beside simple_spread n = n.
   profile  coverage-30 at batch 4096 with one stage changed at a time (substeps, contact model, task, reset).
+  levers   coverage-30 at batch 4096 with each speed setting on its own and together (MJX pipeline per
+           substep, substep unrolling, assignment unrolling), a hand-written point-mass integrator as a
+           floor for the physics, and the assignment alone per unroll factor.
 Random actions are drawn inside the scan; observations and rewards are folded into a checksum so XLA
 cannot drop them. Compile time is reported apart; memory is XLA's own accounting of the compiled step
 loop (arguments + temporaries), per environment.
@@ -16,7 +19,9 @@ loop (arguments + temporaries), per environment.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import platform
 import time
 from datetime import date
@@ -24,6 +29,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import swarm_mjx
 from swarm_mjx import assign, wrappers
@@ -120,6 +126,33 @@ class _NearestCoverage(swarm_mjx.registry.Coverage):
         return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}
 
 
+class _PointMassCoverage(swarm_mjx.registry.Coverage):
+    """Levers reference, not MJX: the same Euler equations written out for point masses on slide joints."""
+
+    def __init__(self, config):
+        super().__init__(config)
+        import mujoco
+
+        m, d = self.mj_model, mujoco.MjData(self.mj_model)
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        self._inv_mass = jnp.asarray(1.0 / np.diag(full), jnp.float32)
+        self._damping = jnp.asarray(m.dof_damping, jnp.float32)
+        self._gear = jnp.asarray(m.actuator_gear[self._agent_act, 0], jnp.float32)  # [N, 2]
+
+    def physics(self, data):
+        dt = self.config.timestep
+        force = jnp.zeros(self.mj_model.nv).at[self._agent_dof].set(self._gear * data.ctrl[self._agent_act])
+
+        def substep(_, d):
+            f = force - self._damping * d.qvel + self.contact_qfrc(d.qpos, d.qvel, jnp)
+            qvel = d.qvel + dt * f * self._inv_mass
+            return d.replace(qvel=qvel, qpos=d.qpos + dt * qvel)
+
+        return jax.lax.fori_loop(0, self.config.substeps, substep, data)
+
+
 def _side_by_side(suite: str, scene: str, n: int, batch: int, steps: int, **overrides) -> dict:
     """One row: our scene and JaxMARL simple_spread with n agents and landmarks, and their ratio."""
     mine, theirs = ours(scene, batch, steps, **overrides), jaxmarl_spread(n, batch, steps)
@@ -197,6 +230,66 @@ def suite_profile(steps, batch=4096):
     return rows
 
 
+def suite_levers(steps, batch=4096, only=None):
+    base = swarm_mjx.config_for("coverage")
+    fast = {"pipeline": "velocity", "substep_unroll": base.substeps, "assignment_unroll": 8}
+    variants = {
+        "default settings": {},
+        "pipeline='velocity' (position stage once per control step)": {"pipeline": "velocity"},
+        "substep_unroll=10": {"substep_unroll": base.substeps},
+        "pipeline='velocity', substep_unroll=10": {"pipeline": "velocity", "substep_unroll": base.substeps},
+        "assignment_unroll=4": {"assignment_unroll": 4},
+        "assignment_unroll=8": {"assignment_unroll": 8},
+        "assignment_unroll=16": {"assignment_unroll": 16},
+        "velocity + substep_unroll=10 + assignment_unroll=8": fast,
+        "  the same, nearest-agent reward instead of assignment": {
+            "env": _NearestCoverage(dataclasses.replace(base, **fast))
+        },
+        "  the same, dense Jacobian": {**fast, "jacobian": "dense"},
+        "reference (not MJX): hand-written point-mass Euler, assignment_unroll=8": {
+            "env": _PointMassCoverage(dataclasses.replace(base, assignment_unroll=8))
+        },
+    }
+    rows = []
+    for name, kw in variants.items():
+        if only and not any(o in name for o in only):
+            continue
+        rows.append(
+            {
+                "suite": "levers",
+                "variant": name,
+                "scene": "coverage",
+                "n_agents": base.n_agents,
+                "batch": batch,
+                "settings": {k: v for k, v in kw.items() if k != "env"},
+                "ours": ours("coverage", batch, steps, **kw),
+            }
+        )
+        _print(rows[-1])
+    # The assignment alone, batch x one n = 30 solve (distances between uniform points, as in coverage).
+    pts = jax.random.uniform(jax.random.PRNGKey(0), (2, batch, 30, 2), minval=-1.0, maxval=1.0)
+    costs = jnp.linalg.norm(pts[0][:, :, None] - pts[1][:, None, :], axis=-1)
+    for unroll in (1, 4, 8, 16):
+        if only and f"assignment alone, unroll {unroll}" not in only:
+            continue
+        f = jax.jit(jax.vmap(lambda c, u=unroll: assign.assignment_cost(c, u)[1].sum()))
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(costs))
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(costs))
+        rows.append(
+            {
+                "suite": "levers",
+                "variant": f"assignment alone, unroll {unroll}",
+                "batch": batch,
+                "ours": {"env_steps_per_s": batch / (time.perf_counter() - t0), "compile_s": compile_s},
+            }
+        )
+        _print(rows[-1])
+    return rows
+
+
 def _fmt(x):
     if x is None:
         return "-"
@@ -207,7 +300,7 @@ def _print(r):
     label = r.get("variant") or f"{r['scene']}-{r['n_agents']}"
     o = r["ours"]
     line = f"{r['suite']:8s} {label:60s} B={r['batch']:6d} ours {_fmt(o['env_steps_per_s'])} env/s"
-    if "compile_s" in o:
+    if "bytes_per_env" in o:
         line += f" (compile {o['compile_s']:.1f}s, {o['bytes_per_env'] or 0:,.0f} B/env)"
     if "jaxmarl_spread" in r:
         t = r["jaxmarl_spread"]
@@ -224,6 +317,7 @@ def main() -> None:
     p.add_argument("--profile-batch", type=int, default=4096, help="batch of the profile and scaling suites")
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
+    p.add_argument("--only", nargs="+", help="levers suite: run only the variants whose name contains one of these")
     p.add_argument("--out", type=Path, default=Path("bench/results/env_throughput.json"))
     args = p.parse_args()
     dev = jax.devices()[0]
@@ -234,6 +328,7 @@ def main() -> None:
         "jax": jax.__version__,
         "python": platform.python_version(),
         "steps": args.steps,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
     print(meta, flush=True)
     rows = []
@@ -244,8 +339,10 @@ def main() -> None:
             rows += suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
             rows += suite_profile(args.steps, batch=args.profile_batch)
+        elif s == "levers":
+            rows += suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:
-            raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile")
+            raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile, levers")
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))  # after each suite: keep partials
     print(f"wrote {args.out}")

@@ -63,6 +63,8 @@ the NaN/inf values themselves (the environment masks such states).
 
 from __future__ import annotations
 
+from functools import partial
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -90,7 +92,7 @@ def _sanitize(c: jax.Array) -> jax.Array:
     return jnp.where(finite, c, jnp.where(c < 0, -big, big))
 
 
-def _solve(c: jax.Array) -> jax.Array:
+def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
     """Core solver on a finite float32 [n, n] matrix; returns int32 [n]."""
     n = c.shape[0]
     i32 = jnp.int32
@@ -209,6 +211,14 @@ def _solve(c: jax.Array) -> jax.Array:
         out["it"] = s["it"] + 1
         return out
 
+    if unroll > 1:
+        step = body
+
+        def body(s):  # noqa: F811 -- ``unroll`` guarded steps per loop trip: one loop-condition check each
+            for _ in range(unroll):
+                s = jax.tree_util.tree_map(partial(jnp.where, cond(s)), step(s), s)
+            return s
+
     final = jax.lax.while_loop(cond, body, state0)
     return _repair(final["col4row"])
 
@@ -232,11 +242,14 @@ def _repair(col4row: jax.Array) -> jax.Array:
     return jnp.where(keep, col4row, fill).astype(jnp.int32)
 
 
-def linear_sum_assignment(cost: jax.Array) -> jax.Array:
+def linear_sum_assignment(cost: jax.Array, unroll: int = 1) -> jax.Array:
     """Optimal assignment for a square cost matrix (minimisation).
 
     Args:
       cost: ``[n, n]`` real array.  Batch with ``jax.vmap``.
+      unroll: solver steps per trip of the ``while_loop`` (each guarded by the loop condition, so the
+        result is identical for every value). On a GPU each trip costs a device-to-host read of the
+        condition; unrolling trades compile time for fewer of them.
 
     Returns:
       ``col_for_row``: ``int32[n]`` permutation minimising
@@ -250,18 +263,21 @@ def linear_sum_assignment(cost: jax.Array) -> jax.Array:
     and the behaviour on ties and NaN/inf.
     """
     _check_shape(cost)
+    if not isinstance(unroll, int) or unroll < 1:
+        raise ValueError(f"unroll must be an integer >= 1, got {unroll!r}")
     c = jax.lax.stop_gradient(jnp.asarray(cost)).astype(jnp.float32)
     n = c.shape[0]
     if n == 0:
         return jnp.zeros((0,), jnp.int32)
-    return _solve(_sanitize(c))
+    return _solve(_sanitize(c), unroll)
 
 
-def assignment_cost(cost: jax.Array) -> tuple[jax.Array, jax.Array]:
+def assignment_cost(cost: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Array]:
     """Optimal assignment plus the per-row assigned costs.
 
     Args:
       cost: ``[n, n]`` real array.
+      unroll: as for :func:`linear_sum_assignment`.
 
     Returns:
       ``(col_for_row, assigned)``: ``int32[n]`` permutation and ``[n]`` with
@@ -274,6 +290,6 @@ def assignment_cost(cost: jax.Array) -> tuple[jax.Array, jax.Array]:
     """
     _check_shape(cost)
     cost = jnp.asarray(cost)
-    col_for_row = linear_sum_assignment(cost)
+    col_for_row = linear_sum_assignment(cost, unroll)
     assigned = jnp.take_along_axis(cost, col_for_row[:, None], axis=1)[:, 0]
     return col_for_row, assigned

@@ -59,6 +59,17 @@ class EnvConfig:
     jacobian: str = "sparse"
     """MuJoCo's mass-matrix/Jacobian layout: 'sparse' (default: every agent is its own 2-dof tree, so the
     sparse factorisation is trivial; 1.4-2.0x faster than 'dense' per step on the CPU), 'dense' or 'auto'."""
+    pipeline: str = "full"
+    """MJX pipeline per substep. 'full': ``mjx.step`` every substep. 'velocity': MJX's position stage
+    (``mjx.fwd_position``) once per control step, then per substep MJX's velocity, actuation and
+    acceleration stages and its Euler update. Exact for these scenes: every joint is a slide joint, so
+    the mass matrix, the motion axes and the actuator moments do not depend on the positions
+    (``tests/test_env.py`` holds the two pipelines to each other)."""
+    substep_unroll: int = 1
+    """Unroll factor of the substep loop (XLA may fuse across unrolled substeps; same results)."""
+    assignment_unroll: int = 1
+    """Solver steps per loop trip of the optimal assignment (coverage, formation); same results for any
+    value (``swarm_mjx.assign``)."""
 
     def validate(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 1:
@@ -69,6 +80,12 @@ class EnvConfig:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if self.jacobian not in ("sparse", "dense", "auto"):
             raise ValueError(f"jacobian must be one of 'sparse', 'dense', 'auto', got {self.jacobian!r}")
+        if self.pipeline not in ("full", "velocity"):
+            raise ValueError(f"pipeline must be 'full' or 'velocity', got {self.pipeline!r}")
+        if self.assignment_unroll < 1:
+            raise ValueError(f"assignment_unroll must be >= 1, got {self.assignment_unroll}")
+        if self.substep_unroll < 1:
+            raise ValueError(f"substep_unroll must be >= 1, got {self.substep_unroll}")
         if self.contact not in ("spring", "mjx", "none"):
             raise ValueError(f"contact must be one of 'spring', 'mjx', 'none', got {self.contact!r}")
         if self.comm_radius is not None and self.comm_radius <= 0:
@@ -136,6 +153,8 @@ class SwarmEnv:
         # CPU MuJoCo would silently reset a diverging state; we detect and surface it instead.
         self.mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.mjx_model = mjx.put_model(self.mj_model)
+        if config.pipeline == "velocity":
+            self._check_translation_only()
         self._lookup_ids()
 
     # ----- construction -------------------------------------------------------------------------
@@ -144,6 +163,21 @@ class SwarmEnv:
 
     def _compose(self) -> mujoco.MjSpec:
         raise NotImplementedError
+
+    def _check_translation_only(self) -> None:
+        """The 'velocity' pipeline reuses the position stage across substeps: only sound when nothing it
+        computes depends on the positions (slide joints only, no tendons, constraints or sensors)."""
+        m = self.mj_model
+        problems = []
+        if np.any(m.jnt_type != mujoco.mjtJoint.mjJNT_SLIDE):
+            problems.append("joints other than slide joints")
+        if m.ntendon or m.nsensor or m.neq:
+            problems.append("tendons, sensors or equality constraints")
+        if self.config.contact == "mjx":
+            problems.append("MJX contacts (contact='mjx')")
+        if problems:
+            has = ", ".join(problems)
+            raise ValueError(f"pipeline='velocity' needs a translation-only model; {self.name} has {has}")
 
     @property
     def agent_names(self) -> list[str]:
@@ -250,13 +284,28 @@ class SwarmEnv:
         u = jnp.zeros(self.mj_model.nu, jnp.float32).at[self._agent_act].set(ctrl)
         data = data.replace(ctrl=u)
 
-        def substep(_, d):
-            return mjx.step(self.mjx_model, d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp)))
-
-        data = jax.lax.fori_loop(0, self.config.substeps, substep, data)
+        data = self.physics(data)
         cur = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
         out = self.evaluate(prev, cur, state.info, invalid)
         return State(data, out.obs, out.reward, out.terminated, out.truncated, out.metrics, out.info)
+
+    def physics(self, data: mjx.Data) -> mjx.Data:
+        """``config.substeps`` MJX substeps with the contact forces recomputed before each one."""
+        m = self.mjx_model
+        if self.config.pipeline == "full":
+
+            def substep(_, d):
+                return mjx.step(m, d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp)))
+
+        else:
+            data = mjx.fwd_position(m, data)
+
+            def substep(_, d):
+                d = d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp))
+                d = mjx.fwd_acceleration(m, mjx.fwd_actuation(m, mjx.fwd_velocity(m, d)))
+                return mjx.euler(m, d.replace(qacc=d.qacc_smooth))
+
+        return jax.lax.fori_loop(0, self.config.substeps, substep, data, unroll=self.config.substep_unroll)
 
     # ----- shared by both backends --------------------------------------------------------------
     def check_action(self, action) -> None:

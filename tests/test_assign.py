@@ -189,3 +189,20 @@ def test_assignment_cost_and_gradient():
     assert cols.shape == (3, 12) and vals.shape == (3, 12)
     for b in range(3):
         _check(np.asarray(batch[b]), cols[b])
+
+
+@pytest.mark.parametrize("unroll", [3])
+def test_unroll_gives_the_same_assignment(unroll):
+    """Unrolled loop trips run the same steps, each guarded by the loop condition: identical results."""
+    rng = np.random.default_rng(unroll)
+    costs = np.concatenate([_distance_cost(rng, 12, (6,)), rng.integers(0, 3, (2, 12, 12)).astype(np.float32)])
+    plain = jax.jit(jax.vmap(linear_sum_assignment))(costs)
+    unrolled = jax.jit(jax.vmap(lambda c: linear_sum_assignment(c, unroll)))(costs)
+    np.testing.assert_array_equal(np.asarray(plain), np.asarray(unrolled))
+    for c, p in zip(costs, np.asarray(unrolled), strict=True):
+        _check(c, p)
+
+
+def test_bad_unroll_raises():
+    with pytest.raises(ValueError, match="unroll"):
+        linear_sum_assignment(jnp.zeros((3, 3)), 0)

@@ -48,6 +48,10 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"n_agents": 10_000}, "do not fit"),
         ("coverage", {"bogus": 1}, "valid options"),
         ("coverage", {"contact": "magic"}, "contact must be"),
+        ("coverage", {"pipeline": "warp"}, "pipeline must be"),
+        ("coverage", {"substep_unroll": 0}, "substep_unroll"),
+        ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
+        ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
     ],
 )
 def test_invalid_config_is_a_value_error(scene, overrides, message):
@@ -293,3 +297,22 @@ def test_nan_state_ends_episode_with_masked_reward(scene):
     assert bool(out.terminated) and out.metrics["unstable"] == 1.0
     np.testing.assert_array_equal(out.reward, 0.0)
     assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))
+
+
+def test_speed_settings_change_nothing_but_speed(scene):
+    """The 'velocity' pipeline, substep and assignment unrolling give the default's rollout to the bit."""
+    fast = {"pipeline": "velocity", "substep_unroll": 2, "assignment_unroll": 3}
+    envs = [small_env(scene, pipeline="full", substep_unroll=1, assignment_unroll=1), small_env(scene, **fast)]
+    rollouts = []
+    for env in envs:
+        benv = wrappers.batch(env, 3)
+        state = benv.reset(jax.random.PRNGKey(4))
+        step = jax.jit(benv.step)
+        out = []
+        for k in jax.random.split(jax.random.PRNGKey(5), 12):
+            state = step(state, random_actions(k, env, (3,)))
+            out.append((state.data.qpos, state.data.qvel, state.reward, state.terminated))
+        rollouts.append(out)
+    for a, b in zip(*rollouts, strict=True):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

@@ -50,7 +50,7 @@ class Coverage(SwarmEnv):
 
     def _task(self, prev: Snapshot, cur: Snapshot):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
-        _, assigned = assign.assignment_cost(dist)
+        _, assigned = assign.assignment_cost(dist, self.config.assignment_unroll)
         success = jnp.all(assigned < self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}

@@ -88,11 +88,11 @@ class Formation(SwarmEnv):
         centre = snap.landmarks[0]
         order = jnp.argsort(jnp.linalg.norm(snap.pos - centre, axis=-1), stable=True)
         inner_t, outer_t = self.targets(centre)
-        out = []
-        for idx, tgt in ((order[:m], inner_t), (order[m:], outer_t)):
-            cost = jnp.linalg.norm(snap.pos[idx][:, None, :] - tgt[None, :, :], axis=-1)
-            out.append(assign.assignment_cost(cost)[1])
-        return jnp.concatenate(out)
+        teams = jnp.stack([snap.pos[order[:m]], snap.pos[order[m:]]])  # [2, m, 2]
+        cost = jnp.linalg.norm(teams[:, :, None, :] - jnp.stack([inner_t, outer_t])[:, None, :, :], axis=-1)
+        # Both rings' solves in one batched loop (half the sequential trips of two solves).
+        solve = jax.vmap(lambda c: assign.assignment_cost(c, self.config.assignment_unroll)[1])
+        return solve(cost).reshape(-1)
 
     def _task(self, prev: Snapshot, cur: Snapshot):
         assigned = self.assigned_distances(cur)

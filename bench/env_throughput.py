@@ -19,6 +19,7 @@ loop (arguments + temporaries), per environment.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import os
@@ -35,6 +36,8 @@ import swarm_mjx
 from swarm_mjx import assign, wrappers
 
 STEPS = 100
+# Env settings applied to every row (``--env-set``), under each row's own overrides; recorded in the JSON.
+ENV_SETTINGS: dict = {}
 
 
 def _memory(compiled, batch: int) -> dict:
@@ -64,7 +67,7 @@ def _time(run, init, batch: int, n_agents: int, steps: int) -> dict:
 
 
 def ours(scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, env=None, **overrides) -> dict:
-    env = env or swarm_mjx.make(scene, **overrides)
+    env = env or swarm_mjx.make(scene, **{**ENV_SETTINGS, **overrides})
     benv = wrappers.batch(env, batch, auto_reset=auto_reset)
     n, k = env.n_agents, env.num_actions
 
@@ -296,7 +299,14 @@ def _fmt(x):
     return f"{x / 1e6:.3f}M" if x >= 1e5 else f"{x / 1e3:.2f}k"
 
 
+_PARTIAL: list = []  # every row printed so far, written out by ``_save`` after each one
+_save = None
+
+
 def _print(r):
+    _PARTIAL.append(r)
+    if _save is not None:
+        _save(_PARTIAL)  # a row at a time: a time limit or a crash keeps what was measured
     label = r.get("variant") or f"{r['scene']}-{r['n_agents']}"
     o = r["ours"]
     line = f"{r['suite']:8s} {label:60s} B={r['batch']:6d} ours {_fmt(o['env_steps_per_s'])} env/s"
@@ -318,8 +328,23 @@ def main() -> None:
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
     p.add_argument("--only", nargs="+", help="levers suite: run only the variants whose name contains one of these")
+    p.add_argument(
+        "--env-set",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env settings for every row, e.g. pipeline=velocity substep_unroll=10 (values as Python literals)",
+    )
     p.add_argument("--out", type=Path, default=Path("bench/results/env_throughput.json"))
     args = p.parse_args()
+    for item in args.env_set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            p.error(f"--env-set expects KEY=VALUE, got {item!r}")
+        try:
+            ENV_SETTINGS[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            ENV_SETTINGS[key] = value  # a bare word: a string setting such as pipeline=velocity
     dev = jax.devices()[0]
     meta = {
         "date": date.today().isoformat(),
@@ -329,8 +354,12 @@ def main() -> None:
         "python": platform.python_version(),
         "steps": args.steps,
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "env_settings": ENV_SETTINGS,
     }
     print(meta, flush=True)
+    global _save
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    _save = lambda rows: args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))  # noqa: E731
     rows = []
     for s in args.suites:
         if s == "main":
@@ -343,8 +372,6 @@ def main() -> None:
             rows += suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:
             raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile, levers")
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))  # after each suite: keep partials
     print(f"wrote {args.out}")
 
 

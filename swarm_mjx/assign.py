@@ -11,25 +11,45 @@ up to float32 rounding (no epsilon-scaling or auction approximation).
 1. *Column reduction* (JV initialisation): ``v[j] = min_i cost[i, j]``,
    ``u = 0``; every column is tentatively given to its first argmin row unless
    that row is already taken.  This is a tight, dual-feasible partial matching.
-2. For each still-unassigned row a Dijkstra-like search over reduced costs
+2. *Reduction transfer* (JV): each matched row raises ``u[i]`` to its smallest
+   reduced cost off its column and lowers that column's ``v`` by as much (all
+   rows at once, against the old ``v``).
+3. *Augmenting row reduction* (LAPJV, Jonker & Volgenant 1987), run as
+   ``_ARR_ROUNDS`` = 4 *parallel* rounds: every free row finds its smallest and
+   second-smallest reduced cost ``u1 <= u2`` (columns ``j1``, ``j2``) and claims
+   ``j1``, lowering ``v[j1]`` by ``u2 - u1``; on a tie it claims a free
+   minimiser (the first at or after its own index, cyclically) if there is one,
+   else ``j2``.  Each claimed column goes to its lowest-index claimant, whose
+   previous owner becomes free.  ``v`` only decreases and each new row's ``u``
+   is its minimum over the pre-round ``v``, so all reduced costs stay ``>= 0``
+   and matched edges tight (the invariant step 4 needs; see ``_presolve``).
+4. For each still-unassigned row a Dijkstra-like search over reduced costs
    ``cost[i, j] - u[i] - v[j]`` grows an alternating tree one column per step
    until it reaches a free column (the *sink*); ties prefer free columns, then
    the lowest index.  The potentials are then updated and the matching is
-   flipped along the path, one column per step.
+   flipped along the path, ``_AUG_FLIPS`` = 4 edges per step, the first ones
+   in the step that reached the sink.
 
-Everything is fixed-shape.  The whole solve is a *single* ``lax.while_loop``
-whose body performs either one search step or one augmentation step, each
-O(n) vectorised work (no scatters, one row gather).  Under ``jax.vmap`` every
+Steps 1-3 are O(n^2) vectorised work outside the loop (2 + ``_ARR_ROUNDS``
+passes over the matrix).  Step 4 is a *single* ``lax.while_loop`` whose body
+performs one search step and/or up to ``_AUG_FLIPS`` augmentation flips, O(n)
+vectorised work (no scatters, one row gather).  Under ``jax.vmap`` every
 batch member advances through its own state machine, so the loop runs for the
 *maximum over the batch of the total step count*, instead of the sum over rows
 of per-row maxima (as a ``fori_loop`` over rows with a nested ``while_loop``
-would).
+would).  On a GPU each loop trip costs a fixed latency, so the trip count is
+the cost.  (LAPJV's *sequential* row reduction, one attempt per loop trip,
+was tried as an in-loop phase and saved about as many search trips as it
+spent: ARR pays off here only when all free rows are reduced at once.)
 
 Complexity: at most ``2 n`` steps per unassigned row, hence O(n^2) loop steps
 of O(n) work = O(n^3) time worst case, O(n^2) memory (the cost matrix itself;
-the loop state is O(n)).  Typical instances need far fewer steps: n = 30
-Euclidean distance matrices take ~146 steps on average and ~300 for the worst
-of a batch of 1024 (the cap is 2 n^2 + n = 1830).
+the loop state is O(n)).  Typical instances need far fewer steps.  Euclidean
+distance matrices (uniform points in [-1, 1]^2), loop trips mean / max over a
+batch of 512 (128 for n = 300), before -> after steps 2-3 and multi-edge
+flips: n = 30: 141 / 266 -> 73 / 184; n = 100: 982 / 1853 -> 662 / 1401;
+n = 300: 5464 / 8973 -> 4234 / 7257 (the loop cap is ``2 n^2 + n``).
+All-equal and duplicate-row matrices need no loop trips at all.
 
 Shapes / dtypes
 ---------------
@@ -52,8 +72,9 @@ as possible (none if some permutation avoids them all) and ``-inf`` entries
 are strongly preferred.  The assignment is optimal for the sanitised matrix,
 but with such a large ``M`` the finite part is only resolved to roughly
 float32 ulp(M) (affects only matrices that contain non-finite entries).  Termination and the permutation property
-do not depend on the values at all: each search step adds a new column to the
-tree and each augmentation step walks back towards the root, and the loop is
+do not depend on the values at all: steps 1-3 are a fixed number of vectorised
+rounds, each search step adds a new column to the tree and each augmentation
+flip walks back towards the root, and the loop is
 additionally capped at ``2 n^2 + n`` steps, followed by a cheap repair pass
 that fills any still-unassigned row with an unused column (never triggered in
 practice).  So a NaN can never hang a GPU kernel or yield an invalid index.
@@ -92,6 +113,91 @@ def _sanitize(c: jax.Array) -> jax.Array:
     return jnp.where(finite, c, jnp.where(c < 0, -big, big))
 
 
+_ARR_ROUNDS = 4  # parallel augmenting-row-reduction rounds before the loop (O(n^2) each, no loop trips)
+_AUG_FLIPS = 4  # path edges flipped per loop trip (the first ones in the trip that finds the sink)
+
+
+def _arr_round(
+    c: jax.Array, u: jax.Array, v: jax.Array, col4row: jax.Array, row4col: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """One augmenting row reduction (LAPJV) round for all free rows at once.
+
+    Every free row ``i`` finds the smallest and second-smallest ``c[i, j] - v[j]``
+    (``u1`` at ``j1``, ``u2`` at ``j2``, lowest indices first) and claims ``j1``, lowering
+    ``v[j1]`` by ``u2 - u1`` so that ``u[i] = u2``.  On a tie (``u1 == u2``, no lowering)
+    it claims the lowest-index free minimiser if there is one, else ``j2`` if ``j1``
+    is taken (as LAPJV).  Each claimed column goes to its lowest-index claimant, whose
+    ``u`` becomes its row minimum; the column's previous row (if any) becomes free.
+    Invariant (given it on entry): all reduced costs ``c - u - v >= 0`` and matched
+    edges are tight, since ``v`` only decreases, each changed ``v[j]`` belongs to a newly
+    matched edge, and a new row's ``u`` is its minimum over the pre-round ``v``.
+    O(n^2) vectorised work, no loop.
+    """
+    n = c.shape[0]
+    idx = jnp.arange(n, dtype=jnp.int32)
+    free_row = col4row < 0
+    free_col = row4col < 0
+    r = c - v[None, :]
+    u1 = jnp.min(r, axis=1)
+    tie1 = r == u1[:, None]
+    j1 = jnp.min(jnp.where(tie1, idx, n + idx), axis=1) % n
+    not_j1 = idx[None, :] != j1[:, None]
+    u2 = jnp.min(jnp.where(not_j1, r, _INF), axis=1)
+    j2 = jnp.min(jnp.where(not_j1 & (r == u2[:, None]), idx, n + idx), axis=1) % n
+    free_tie = tie1 & free_col[None, :]
+    # Free minimiser first at or after index i (cyclically), so tied rows spread over distinct columns.
+    rot = (idx[None, :] - idx[:, None]) % n
+    jf = (idx + jnp.min(jnp.where(free_tie, rot, n + rot), axis=1)) % n
+    vj1 = v[j1]
+    vj1_new = vj1 - (u2 - u1)
+    lowers = (vj1_new < vj1) & jnp.isfinite(vj1_new)  # n == 1: u2 = inf, never lowers
+    tie = (u2 == u1) & ~lowers
+    jc = jnp.where(tie, jnp.where(jnp.any(free_tie, axis=1), jf, jnp.where(free_col[j1], j1, j2)), j1)
+    claim = free_row[:, None] & (jc[:, None] == idx[None, :])  # [row, col]
+    winner = jnp.min(jnp.where(claim, idx[:, None], n), axis=0).astype(jnp.int32)  # [col]; n: none
+    won = free_row & (winner[jc] == idx)
+    has_w = winner < n
+    w = jnp.minimum(winner, n - 1)
+    v_new = jnp.where(has_w & lowers[w] & (j1[w] == idx), vj1_new[w], v)
+    lost = (col4row >= 0) & has_w[jnp.maximum(col4row, 0)]  # evicted: its column was claimed
+    col4row_new = jnp.where(won, jc, jnp.where(lost, -1, col4row)).astype(jnp.int32)
+    row4col_new = jnp.where(has_w, winner, row4col).astype(jnp.int32)
+    u_new = jnp.where(won, jnp.where(lowers, u2, u1), u)
+    return u_new, v_new, col4row_new, row4col_new
+
+
+def _presolve(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Initial duals and partial matching ``(u, v, col4row, row4col)`` before the loop.
+
+    Column reduction, reduction transfer and ``_ARR_ROUNDS`` augmenting row reduction
+    rounds (see the module docstring).  The result is dual feasible
+    (``c - u[:, None] - v[None, :] >= 0``) with every matched edge tight, which is all
+    the shortest-augmenting-path phase needs.  ``col4row[i] = -1`` / ``row4col[j] = -1``
+    mark free rows / columns.
+    """
+    n = c.shape[0]
+    i32 = jnp.int32
+    idx = jnp.arange(n, dtype=i32)
+    # Column reduction: every column goes to its first argmin row unless that row is taken.
+    v = jnp.min(c, axis=0)
+    argmin_row = jnp.argmin(c, axis=0).astype(i32)  # [n] per column
+    chose = argmin_row[None, :] == idx[:, None]  # [row, col]
+    has = jnp.any(chose, axis=1)
+    first_col = jnp.argmax(chose, axis=1).astype(i32)
+    col4row = jnp.where(has, first_col, -1).astype(i32)
+    row4col = jnp.where(first_col[argmin_row] == idx, argmin_row, -1).astype(i32)
+    # Reduction transfer: a matched row i (column j) raises u[i] to its smallest reduced cost off
+    # j and lowers v[j] by as much.  All rows at once against the old v (still feasible: v only
+    # decreases and each row's minimum was taken over the old, larger c - v).
+    own = idx[None, :] == col4row[:, None]
+    mu = jnp.min(jnp.where(own, _INF, c - v[None, :]), axis=1)
+    u = jnp.where((col4row >= 0) & (mu < _INF), mu, 0.0).astype(jnp.float32)
+    v = v - jnp.where(row4col >= 0, u[jnp.maximum(row4col, 0)], 0.0)
+    for _ in range(_ARR_ROUNDS):
+        u, v, col4row, row4col = _arr_round(c, u, v, col4row, row4col)
+    return u, v, col4row, row4col
+
+
 def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
     """Core solver on a finite float32 [n, n] matrix; returns int32 [n]."""
     n = c.shape[0]
@@ -99,19 +205,9 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
     f32 = jnp.float32
     idx = jnp.arange(n, dtype=i32)  # used for both rows and columns
 
-    # --- Column reduction: tight partial matching, dual feasible. -----------
-    v0 = jnp.min(c, axis=0)
-    u0 = jnp.zeros((n,), f32)
-    argmin_row = jnp.argmin(c, axis=0).astype(i32)  # [n] per column
-    chose = argmin_row[None, :] == idx[:, None]  # [row, col]
-    has = jnp.any(chose, axis=1)
-    first_col = jnp.argmax(chose, axis=1).astype(i32)
-    col4row0 = jnp.where(has, first_col, -1).astype(i32)
-    row4col0 = jnp.where(first_col[argmin_row] == idx, argmin_row, -1).astype(i32)
-
+    u0, v0, col4row0, row4col0 = _presolve(c)
     free0 = col4row0 < 0
-    cur0 = jnp.argmax(free0).astype(i32)
-    cur0 = jnp.where(jnp.any(free0), cur0, n).astype(i32)
+    cur0 = jnp.where(jnp.any(free0), jnp.argmax(free0), n).astype(i32)
 
     state0 = dict(
         u=u0,
@@ -135,8 +231,7 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
     def cond(s):
         return (s["cur"] < n) & (s["it"] < cap)
 
-    def body(s):
-        # ---------------- search step: scan row i ----------------
+    def search_step(s):
         i = s["i"]
         at_i = idx == i
         sr_s = s["sr"] | at_i
@@ -168,7 +263,7 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
         # the tree edges tight).
         u_f = s["u"] + jnp.where(sr_s, new_min - row_dist_s, 0.0)
         v_f = s["v"] - jnp.where(sc_s, new_min - spc_s, 0.0)
-        search = dict(
+        return dict(
             s,
             u=jnp.where(found, u_f, s["u"]),
             v=jnp.where(found, v_f, s["v"]),
@@ -183,32 +278,38 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
             j=j_s,
         )
 
-        # ---------------- augment step: flip one path edge ----------------
-        ja = s["j"]
-        ia = s["path"][ja]
-        row4col_a = jnp.where(idx == ja, ia, s["row4col"])
-        next_j = s["col4row"][ia]
-        col4row_a = jnp.where(idx == ia, ja, s["col4row"])
-        row_done = ia == s["cur"]
-        free = col4row_a < 0
-        nxt = jnp.min(jnp.where(free, idx, n)).astype(i32)  # n: all assigned
-        augment = dict(
-            s,
-            col4row=col4row_a,
-            row4col=row4col_a,
-            j=next_j,
-            aug=~row_done,
-            cur=jnp.where(row_done, nxt, s["cur"]).astype(i32),
-            i=jnp.where(row_done, nxt, s["i"]).astype(i32),
-            path=jnp.where(row_done, nxt, s["path"]).astype(i32),
-            spc=jnp.where(row_done, _INF, s["spc"]),
-            sr=s["sr"] & ~row_done,
-            sc=s["sc"] & ~row_done,
-            min_val=jnp.where(row_done, 0.0, s["min_val"]).astype(f32),
+    def body(s):
+        # One search step unless a path is being flipped, then up to _AUG_FLIPS
+        # flips of path edges (column j gets its predecessor row; guarded, so
+        # no-ops unless augmenting), so a short path is flipped in the very
+        # trip that reaches the sink.
+        out = jax.tree_util.tree_map(partial(jnp.where, s["aug"]), s, search_step(s))
+        col4row, row4col, j, aug = out["col4row"], out["row4col"], out["j"], out["aug"]
+        for _ in range(_AUG_FLIPS):
+            ia = out["path"][j]
+            row4col = jnp.where(aug & (idx == j), ia, row4col)
+            next_j = col4row[ia]
+            col4row = jnp.where(aug & (idx == ia), j, col4row)
+            j = jnp.where(aug, next_j, j)
+            aug = aug & (ia != out["cur"])
+        # After the root row: set up the search for the next free row.
+        row_done = out["aug"] & ~aug
+        nxt = jnp.min(jnp.where(col4row < 0, idx, n)).astype(i32)  # n: all assigned
+        out = dict(
+            out,
+            col4row=col4row,
+            row4col=row4col,
+            j=j,
+            aug=aug,
+            cur=jnp.where(row_done, nxt, out["cur"]).astype(i32),
+            i=jnp.where(row_done, nxt, out["i"]).astype(i32),
+            path=jnp.where(row_done, nxt, out["path"]).astype(i32),
+            spc=jnp.where(row_done, _INF, out["spc"]),
+            sr=out["sr"] & ~row_done,
+            sc=out["sc"] & ~row_done,
+            min_val=jnp.where(row_done, 0.0, out["min_val"]).astype(f32),
+            it=s["it"] + 1,
         )
-
-        out = jax.tree_util.tree_map(lambda a, b: jnp.where(s["aug"], a, b), augment, search)
-        out["it"] = s["it"] + 1
         return out
 
     if unroll > 1:

@@ -206,3 +206,76 @@ def test_unroll_gives_the_same_assignment(unroll):
 def test_bad_unroll_raises():
     with pytest.raises(ValueError, match="unroll"):
         linear_sum_assignment(jnp.zeros((3, 3)), 0)
+
+
+def _presolve_checks(cost: np.ndarray, tol: float) -> int:
+    """The pre-loop phase's invariant; returns the number of rows it left free."""
+    from swarm_mjx.assign import _presolve, _sanitize
+
+    c = np.asarray(_sanitize(jnp.asarray(cost, jnp.float32)))
+    u, v, col4row, row4col = map(np.asarray, jax.jit(_presolve)(jnp.asarray(c)))
+    n = c.shape[0]
+    reduced = c.astype(np.float64) - u[:, None] - v[None, :]
+    scale = tol * (np.abs(c).max() + 1.0)
+    assert reduced.min() >= -scale  # dual feasible
+    matched = np.nonzero(col4row >= 0)[0]
+    np.testing.assert_array_equal(row4col[col4row[matched]], matched)  # consistent matching
+    assert (row4col >= 0).sum() == matched.size and (row4col < n).all() and (col4row < n).all()
+    np.testing.assert_allclose(reduced[matched, col4row[matched]], 0.0, atol=scale)  # matched edges tight
+    return n - matched.size
+
+
+@pytest.mark.parametrize("n", [2, 5, 12, 30])
+def test_presolve_dual_feasible_and_tight(n):
+    """Column reduction + reduction transfer + augmenting row reduction keep c - u - v >= 0, matched edges tight."""
+    rng = np.random.default_rng(200 + n)
+    for _ in range(4):
+        _presolve_checks(rng.normal(size=(n, n)), 1e-6)
+        _presolve_checks(_distance_cost(rng, n), 1e-6)
+        _presolve_checks(rng.integers(0, 3, size=(n, n)), 0.0)  # integer costs: exact
+        _presolve_checks(rng.integers(0, 2, size=(n, 1)) + rng.integers(0, 3, size=(1, n)), 0.0)
+    bad = rng.uniform(size=(n, n))
+    bad[rng.uniform(size=(n, n)) < 0.3] = np.nan
+    _presolve_checks(bad, 1e-6)
+
+
+def test_presolve_resolves_all_equal_and_duplicate_rows():
+    """Ties spread over distinct free columns: such matrices are fully matched before the loop."""
+    rng = np.random.default_rng(29)
+    for n in (1, 3, 30, 64):
+        assert _presolve_checks(np.full((n, n), 2.5), 0.0) == 0
+        assert _presolve_checks(np.tile(rng.integers(0, 4, size=(1, n)), (n, 1)), 0.0) == 0
+
+
+def test_arr_eviction_chains_and_ties():
+    """All rows prefer the same few columns (long claim/evict chains, many ties): still optimal."""
+    rng = np.random.default_rng(31)
+    n = 20
+    costs = []
+    for _ in range(12):
+        base = rng.integers(0, 3, size=(n, n)).astype(np.float32) + 5.0
+        hot = rng.choice(n, size=3, replace=False)
+        base[:, hot] = rng.integers(0, 3, size=(n, 3))  # everybody's cheapest columns
+        costs.append(base)
+        graded = np.add.outer(rng.uniform(size=n), np.sort(rng.uniform(size=n))) + rng.uniform(0, 1e-3, (n, n))
+        costs.append(graded.astype(np.float32))  # nearly rank-1: one preference order for all rows
+    costs = np.stack(costs)
+    out = np.asarray(jax.jit(jax.vmap(linear_sum_assignment))(costs))
+    for c, p in zip(costs, out, strict=True):
+        _check(c, p)
+
+
+@pytest.mark.parametrize(("rounds", "flips"), [(0, 1), (1, 2), (8, 8)])
+def test_presolve_rounds_and_flips_do_not_change_optimality(monkeypatch, rounds, flips):
+    """The pre-loop rounds and edges flipped per trip only change the trip count, never the optimal cost."""
+    import swarm_mjx.assign as assign_mod
+
+    monkeypatch.setattr(assign_mod, "_ARR_ROUNDS", rounds)
+    monkeypatch.setattr(assign_mod, "_AUG_FLIPS", flips)
+    rng = np.random.default_rng(37 + rounds)
+    costs = np.concatenate(
+        [_distance_cost(rng, 16, (6,)), rng.integers(0, 3, (4, 16, 16)).astype(np.float32), np.ones((1, 16, 16))]
+    ).astype(np.float32)
+    out = np.asarray(jax.jit(jax.vmap(lambda c: linear_sum_assignment(c)))(costs))
+    for c, p in zip(costs, out, strict=True):
+        _check(c, p)

@@ -194,6 +194,7 @@ def suite_profile(steps, batch=4096):
     base = swarm_mjx.config_for("coverage")
     variants = {
         "default (10 substeps, spring contacts, assignment reward, auto-reset)": {},
+        "pipeline='full' (mjx.step every substep)": {"pipeline": "full"},
         "1 substep": {"substeps": 1},
         "5 substeps": {"substeps": 5},
         "no contacts": {"contact": "none"},
@@ -235,15 +236,16 @@ def suite_profile(steps, batch=4096):
 
 def suite_levers(steps, batch=4096, only=None):
     base = swarm_mjx.config_for("coverage")
+    plain = {"pipeline": "full", "substep_unroll": 1, "assignment_unroll": 1}
     fast = {"pipeline": "velocity", "substep_unroll": base.substeps, "assignment_unroll": 8}
     variants = {
-        "default settings": {},
-        "pipeline='velocity' (position stage once per control step)": {"pipeline": "velocity"},
-        "substep_unroll=10": {"substep_unroll": base.substeps},
-        "pipeline='velocity', substep_unroll=10": {"pipeline": "velocity", "substep_unroll": base.substeps},
-        "assignment_unroll=4": {"assignment_unroll": 4},
-        "assignment_unroll=8": {"assignment_unroll": 8},
-        "assignment_unroll=16": {"assignment_unroll": 16},
+        "baseline: pipeline='full', no unrolling": plain,
+        "pipeline='velocity' (position stage once per control step)": {**plain, "pipeline": "velocity"},
+        "substep_unroll=10": {**plain, "substep_unroll": base.substeps},
+        "pipeline='velocity', substep_unroll=10": {**plain, "pipeline": "velocity", "substep_unroll": base.substeps},
+        "assignment_unroll=4": {**plain, "assignment_unroll": 4},
+        "assignment_unroll=8": {**plain, "assignment_unroll": 8},
+        "assignment_unroll=16": {**plain, "assignment_unroll": 16},
         "velocity + substep_unroll=10 + assignment_unroll=8": fast,
         "  the same, nearest-agent reward instead of assignment": {
             "env": _NearestCoverage(dataclasses.replace(base, **fast))

@@ -59,12 +59,13 @@ class EnvConfig:
     jacobian: str = "sparse"
     """MuJoCo's mass-matrix/Jacobian layout: 'sparse' (default: every agent is its own 2-dof tree, so the
     sparse factorisation is trivial; 1.4-2.0x faster than 'dense' per step on the CPU), 'dense' or 'auto'."""
-    pipeline: str = "full"
+    pipeline: str = "auto"
     """MJX pipeline per substep. 'full': ``mjx.step`` every substep. 'velocity': MJX's position stage
     (``mjx.fwd_position``) once per control step, then per substep MJX's velocity, actuation and
     acceleration stages and its Euler update. Exact for these scenes: every joint is a slide joint, so
     the mass matrix, the motion axes and the actuator moments do not depend on the positions
-    (``tests/test_env.py`` holds the two pipelines to each other)."""
+    (``tests/test_env.py`` holds the two pipelines to each other bitwise). 'auto' (default): 'velocity'
+    where the model allows it (not with ``contact='mjx'``), else 'full'."""
     substep_unroll: int = 1
     """Unroll factor of the substep loop (XLA may fuse across unrolled substeps; same results)."""
     assignment_unroll: int = 1
@@ -80,8 +81,8 @@ class EnvConfig:
             raise ValueError(f"substeps must be >= 1, got {self.substeps}")
         if self.jacobian not in ("sparse", "dense", "auto"):
             raise ValueError(f"jacobian must be one of 'sparse', 'dense', 'auto', got {self.jacobian!r}")
-        if self.pipeline not in ("full", "velocity"):
-            raise ValueError(f"pipeline must be 'full' or 'velocity', got {self.pipeline!r}")
+        if self.pipeline not in ("auto", "full", "velocity"):
+            raise ValueError(f"pipeline must be 'auto', 'full' or 'velocity', got {self.pipeline!r}")
         if self.assignment_unroll < 1:
             raise ValueError(f"assignment_unroll must be >= 1, got {self.assignment_unroll}")
         if self.substep_unroll < 1:
@@ -153,8 +154,11 @@ class SwarmEnv:
         # CPU MuJoCo would silently reset a diverging state; we detect and surface it instead.
         self.mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
         self.mjx_model = mjx.put_model(self.mj_model)
-        if config.pipeline == "velocity":
-            self._check_translation_only()
+        problems = self._position_dependence()
+        if config.pipeline == "velocity" and problems:
+            raise ValueError(f"pipeline='velocity' needs a translation-only model; {self.name} has {problems}")
+        self.pipeline = config.pipeline if config.pipeline != "auto" else ("full" if problems else "velocity")
+        """The pipeline in use: 'full' or 'velocity' (see ``EnvConfig.pipeline``)."""
         self._lookup_ids()
 
     # ----- construction -------------------------------------------------------------------------
@@ -164,8 +168,10 @@ class SwarmEnv:
     def _compose(self) -> mujoco.MjSpec:
         raise NotImplementedError
 
-    def _check_translation_only(self) -> None:
-        """The 'velocity' pipeline reuses the position stage across substeps: only sound when nothing it
+    def _position_dependence(self) -> str:
+        """What in the model makes the position stage change within a control step ('' if nothing).
+
+        The 'velocity' pipeline reuses the position stage across substeps: only sound when nothing it
         computes depends on the positions (slide joints only, no tendons, constraints or sensors)."""
         m = self.mj_model
         problems = []
@@ -175,9 +181,7 @@ class SwarmEnv:
             problems.append("tendons, sensors or equality constraints")
         if self.config.contact == "mjx":
             problems.append("MJX contacts (contact='mjx')")
-        if problems:
-            has = ", ".join(problems)
-            raise ValueError(f"pipeline='velocity' needs a translation-only model; {self.name} has {has}")
+        return ", ".join(problems)
 
     @property
     def agent_names(self) -> list[str]:
@@ -292,7 +296,7 @@ class SwarmEnv:
     def physics(self, data: mjx.Data) -> mjx.Data:
         """``config.substeps`` MJX substeps with the contact forces recomputed before each one."""
         m = self.mjx_model
-        if self.config.pipeline == "full":
+        if self.pipeline == "full":
 
             def substep(_, d):
                 return mjx.step(m, d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp)))

@@ -9,7 +9,7 @@ CMDBUF="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 # 1. Each speed setting alone and together (coverage-30, batch 4096).
 timeout -s TERM 200 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_levers.json" \
-  --only "default settings" "pipeline='velocity' (" "pipeline='velocity', substep" "assignment_unroll=8" \
+  --only "baseline" "pipeline='velocity' (" "pipeline='velocity', substep" "assignment_unroll=8" \
   "velocity + substep" "the same" "reference" "assignment alone, unroll 1" "assignment alone, unroll 8" \
   > "$OUT/env_levers.log" 2>&1
 # 2. Every scene at batch 4096 beside JaxMARL with the fast settings.
@@ -18,6 +18,6 @@ timeout -s TERM 110 python3 bench/env_throughput.py --suites main --steps 100 --
 [ "${CMDBUF_STEP:-0}" = 1 ] || { grep -h -v -i warp "$OUT"/*.log; exit 0; }
 # 3. XLA's command buffers (CUDA graphs) extended to while loops and conditionals.
 XLA_FLAGS="$CMDBUF" timeout -s TERM 90 python3 bench/env_throughput.py --suites levers --steps 50 \
-  --only "default settings" "velocity + substep" "assignment alone, unroll 1" "assignment alone, unroll 8" \
+  --only "baseline" "velocity + substep" "assignment alone, unroll 1" "assignment alone, unroll 8" \
   --out "$OUT/env_levers_cmdbuf.json" > "$OUT/env_levers_cmdbuf.log" 2>&1
 grep -h -v -i warp "$OUT"/*.log

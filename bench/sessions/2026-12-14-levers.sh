@@ -8,12 +8,12 @@ FAST="pipeline=velocity substep_unroll=10 assignment_unroll=8"
 CMDBUF="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 # 1. Each speed setting alone and together (coverage-30, batch 4096).
-timeout -s TERM 200 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_levers.json" \
+timeout -s TERM 170 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_levers.json" \
   --only "baseline" "pipeline='velocity' (" "pipeline='velocity', substep" "assignment_unroll=8" \
   "velocity + substep" "the same" "reference" "assignment alone, unroll 1" "assignment alone, unroll 8" \
   > "$OUT/env_levers.log" 2>&1
 # 2. Every scene at batch 4096 beside JaxMARL with the fast settings.
-timeout -s TERM 110 python3 bench/env_throughput.py --suites main --steps 100 --batches 4096 --all-batches-for none \
+timeout -s TERM 100 python3 bench/env_throughput.py --suites main --steps 100 --batches 4096 --all-batches-for none \
   --env-set $FAST --out "$OUT/env_main_fast.json" > "$OUT/env_main_fast.log" 2>&1
 [ "${CMDBUF_STEP:-0}" = 1 ] || { grep -h -v -i warp "$OUT"/*.log; exit 0; }
 # 3. XLA's command buffers (CUDA graphs) extended to while loops and conditionals.

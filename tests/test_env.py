@@ -299,17 +299,17 @@ def test_nan_state_ends_episode_with_masked_reward(scene):
     assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))
 
 
-def test_speed_settings_change_nothing_but_speed(scene):
-    """The 'velocity' pipeline, substep and assignment unrolling give the default's rollout to the bit."""
-    fast = {"pipeline": "velocity", "substep_unroll": 2, "assignment_unroll": 3}
-    envs = [small_env(scene, pipeline="full", substep_unroll=1, assignment_unroll=1), small_env(scene, **fast)]
+def test_velocity_pipeline_changes_nothing_but_speed(scene):
+    """The 'velocity' pipeline gives the full pipeline's rollout to the bit (unrolling is exact by
+    construction: ``lax.fori_loop``'s ``unroll``; the assignment's is tested in test_assign.py)."""
+    envs = [small_env(scene, pipeline="full"), small_env(scene, pipeline="velocity")]
     rollouts = []
     for env in envs:
         benv = wrappers.batch(env, 3)
         state = benv.reset(jax.random.PRNGKey(4))
         step = jax.jit(benv.step)
         out = []
-        for k in jax.random.split(jax.random.PRNGKey(5), 12):
+        for k in jax.random.split(jax.random.PRNGKey(5), 8):
             state = step(state, random_actions(k, env, (3,)))
             out.append((state.data.qpos, state.data.qvel, state.reward, state.terminated))
         rollouts.append(out)

@@ -190,6 +190,19 @@ def suite_scaling(steps, batch=4096, sizes=(10, 30, 100, 300)):
     return rows
 
 
+def _assignment_alone(suite: str, variant: str, costs: jax.Array, unroll: int = 1) -> dict:
+    """Solves per second of one n x n assignment per env (``costs`` [B, n, n]), compile timed apart."""
+    f = jax.jit(jax.vmap(lambda c: assign.assignment_cost(c, unroll)[1].sum()))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(costs))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(costs))
+    rate = costs.shape[0] / (time.perf_counter() - t0)
+    figures = {"env_steps_per_s": rate, "compile_s": compile_s}
+    return {"suite": suite, "variant": variant, "batch": costs.shape[0], "ours": figures}
+
+
 def suite_profile(steps, batch=4096):
     base = swarm_mjx.config_for("coverage")
     variants = {
@@ -218,18 +231,7 @@ def suite_profile(steps, batch=4096):
         _print(rows[-1])
     # The assignment alone, batch x one n = 30 solve, as the reward computes it once per env step.
     costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, 30, 30))
-    f = jax.jit(jax.vmap(lambda c: assign.assignment_cost(c)[1].sum()))
-    jax.block_until_ready(f(costs))
-    t0 = time.perf_counter()
-    jax.block_until_ready(f(costs))
-    rows.append(
-        {
-            "suite": "profile",
-            "variant": "assignment alone (one solve per env)",
-            "batch": batch,
-            "ours": {"env_steps_per_s": batch / (time.perf_counter() - t0)},
-        }
-    )
+    rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
     _print(rows[-1])
     return rows
 
@@ -275,23 +277,10 @@ def suite_levers(steps, batch=4096, only=None):
     pts = jax.random.uniform(jax.random.PRNGKey(0), (2, batch, 30, 2), minval=-1.0, maxval=1.0)
     costs = jnp.linalg.norm(pts[0][:, :, None] - pts[1][:, None, :], axis=-1)
     for unroll in (1, 4, 8, 16):
-        if only and f"assignment alone, unroll {unroll}" not in only:
-            continue
-        f = jax.jit(jax.vmap(lambda c, u=unroll: assign.assignment_cost(c, u)[1].sum()))
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(costs))
-        compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(costs))
-        rows.append(
-            {
-                "suite": "levers",
-                "variant": f"assignment alone, unroll {unroll}",
-                "batch": batch,
-                "ours": {"env_steps_per_s": batch / (time.perf_counter() - t0), "compile_s": compile_s},
-            }
-        )
-        _print(rows[-1])
+        name = f"assignment alone, unroll {unroll}"
+        if not only or name in only:
+            rows.append(_assignment_alone("levers", name, costs, unroll))
+            _print(rows[-1])
     return rows
 
 
@@ -301,14 +290,13 @@ def _fmt(x):
     return f"{x / 1e6:.3f}M" if x >= 1e5 else f"{x / 1e3:.2f}k"
 
 
-_PARTIAL: list = []  # every row printed so far, written out by ``_save`` after each one
-_save = None
+_RUN: dict = {"meta": {}, "rows": [], "out": None}  # every row printed so far, saved after each one
 
 
 def _print(r):
-    _PARTIAL.append(r)
-    if _save is not None:
-        _save(_PARTIAL)  # a row at a time: a time limit or a crash keeps what was measured
+    _RUN["rows"].append(r)
+    if _RUN["out"] is not None:  # a row at a time: a time limit or a crash keeps what was measured
+        _RUN["out"].write_text(json.dumps({"meta": _RUN["meta"], "rows": _RUN["rows"]}, indent=1))
     label = r.get("variant") or f"{r['scene']}-{r['n_agents']}"
     o = r["ours"]
     line = f"{r['suite']:8s} {label:60s} B={r['batch']:6d} ours {_fmt(o['env_steps_per_s'])} env/s"
@@ -359,19 +347,17 @@ def main() -> None:
         "env_settings": ENV_SETTINGS,
     }
     print(meta, flush=True)
-    global _save
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    _save = lambda rows: args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))  # noqa: E731
-    rows = []
+    _RUN.update(meta=meta, out=args.out)
     for s in args.suites:
         if s == "main":
-            rows += suite_main(args.batches, args.steps, args.all_batches_for)
+            suite_main(args.batches, args.steps, args.all_batches_for)
         elif s == "scaling":
-            rows += suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
+            suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
-            rows += suite_profile(args.steps, batch=args.profile_batch)
+            suite_profile(args.steps, batch=args.profile_batch)
         elif s == "levers":
-            rows += suite_levers(args.steps, batch=args.profile_batch, only=args.only)
+            suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:
             raise ValueError(f"unknown suite {s!r}; valid: main, scaling, profile, levers")
     print(f"wrote {args.out}")

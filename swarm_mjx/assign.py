@@ -312,15 +312,15 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
         )
         return out
 
-    if unroll > 1:
-        step = body
+    def trip(s):
+        # ``unroll`` steps per loop trip (one loop-condition check, a host read on a GPU); the loop's own
+        # condition admitted the first, each further one is guarded by it.
+        s = body(s)
+        for _ in range(unroll - 1):
+            s = jax.tree_util.tree_map(partial(jnp.where, cond(s)), body(s), s)
+        return s
 
-        def body(s):  # noqa: F811 -- ``unroll`` guarded steps per loop trip: one loop-condition check each
-            for _ in range(unroll):
-                s = jax.tree_util.tree_map(partial(jnp.where, cond(s)), step(s), s)
-            return s
-
-    final = jax.lax.while_loop(cond, body, state0)
+    final = jax.lax.while_loop(cond, trip, state0)
     return _repair(final["col4row"])
 
 

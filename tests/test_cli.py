@@ -66,11 +66,11 @@ def test_render_a_trained_checkpoint(smoke_run, tmp_path):
         str(video),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    import imageio_ffmpeg
     import mediapy
 
-    mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())  # the pinned ffmpeg: mediapy's default is the PATH's
+    from swarm_mjx import render
 
+    render._set_ffmpeg()  # the pinned ffmpeg, as render uses: mediapy's default is the PATH's
     assert mediapy.read_video(str(video)).shape == (4, 64, 64, 3)
 
 

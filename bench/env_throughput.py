@@ -66,7 +66,12 @@ def _time(run, init, batch: int, n_agents: int, steps: int) -> dict:
     }
 
 
-def ours(scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, env=None, **overrides) -> dict:
+def ours(
+    scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, env=None, stagger: bool = True, **overrides
+) -> dict:
+    """Our scene under random actions. ``stagger``: the envs start at random points of their episodes, so
+    about ``batch / episode_length`` of them start a new episode each step, as in a long run (the
+    assignment's warm start is cold on an episode's first step); False: all in step, resetting together."""
     env = env or swarm_mjx.make(scene, **{**ENV_SETTINGS, **overrides})
     benv = wrappers.batch(env, batch, auto_reset=auto_reset)
     n, k = env.n_agents, env.num_actions
@@ -79,9 +84,12 @@ def ours(scene: str, batch: int, steps: int = STEPS, auto_reset: bool = True, en
             acc = acc + state.obs.self.sum() + state.obs.entities.sum() + state.reward.sum()
             return (state, key, acc), None
 
-        key, sub = jax.random.split(key)
-        carry = (benv.reset(sub), key, jnp.zeros(()))
-        return jax.lax.scan(body, carry, None, length=steps)[0][2]
+        key, sub, k_step = jax.random.split(key, 3)
+        state = benv.reset(sub)
+        if stagger:
+            step0 = jax.random.randint(k_step, (batch,), 0, env.config.episode_length, jnp.int32)
+            state = state.replace(info={**state.info, "step": step0})
+        return jax.lax.scan(body, (state, key, jnp.zeros(())), None, length=steps)[0][2]
 
     return _time(run, jax.random.PRNGKey(0), batch, n, steps)
 
@@ -123,10 +131,10 @@ def _jaxmarl_spread(n: int, batch: int, steps: int) -> dict:
 class _NearestCoverage(swarm_mjx.registry.Coverage):
     """Profile variant: the reward's optimal assignment replaced by each landmark's nearest agent."""
 
-    def _task(self, prev, cur):
+    def _task(self, prev, cur, carry):
         dist = jnp.linalg.norm(cur.pos[:, None] - cur.landmarks[None], axis=-1)
         nearest = dist.min(axis=0)
-        return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}
+        return {"coverage": jnp.full(self.n_agents, -nearest.mean())}, jnp.all(nearest < 0.1), {}, carry
 
 
 class _PointMassCoverage(swarm_mjx.registry.Coverage):
@@ -238,7 +246,7 @@ def suite_profile(steps, batch=4096):
 
 def suite_levers(steps, batch=4096, only=None):
     base = swarm_mjx.config_for("coverage")
-    plain = {"pipeline": "full", "substep_unroll": 1, "assignment_unroll": 1}
+    plain = {"pipeline": "full", "substep_unroll": 1, "assignment_unroll": 1, "assignment_warm_start": False}
     fast = {"pipeline": "velocity", "substep_unroll": base.substeps, "assignment_unroll": 8}
     variants = {
         "baseline: pipeline='full', no unrolling": plain,
@@ -248,12 +256,19 @@ def suite_levers(steps, batch=4096, only=None):
         "assignment_unroll=4": {**plain, "assignment_unroll": 4},
         "assignment_unroll=8": {**plain, "assignment_unroll": 8},
         "assignment_unroll=16": {**plain, "assignment_unroll": 16},
-        "velocity + substep_unroll=10 + assignment_unroll=8": fast,
-        "  the same, nearest-agent reward instead of assignment": {
+        "assignment_warm_start (last step's duals; episodes staggered)": {**plain, "assignment_warm_start": True},
+        "assignment_warm_start, all episodes in step (one cold step in 50)": {
+            **plain,
+            "assignment_warm_start": True,
+            "stagger": False,
+        },
+        "velocity + substep_unroll=10 + assignment_unroll=8": {**fast, "assignment_warm_start": False},
+        "velocity + substep_unroll=10 + assignment_unroll=8 + warm start": {**fast, "assignment_warm_start": True},
+        "  velocity + unrolls, nearest-agent reward instead of assignment": {
             "env": _NearestCoverage(dataclasses.replace(base, **fast))
         },
-        "  the same, dense Jacobian": {**fast, "jacobian": "dense"},
-        "reference (not MJX): hand-written point-mass Euler, assignment_unroll=8": {
+        "  velocity + unrolls + warm start, dense Jacobian": {**fast, "jacobian": "dense"},
+        "reference (not MJX): hand-written point-mass Euler, assignment_unroll=8, warm start": {
             "env": _PointMassCoverage(dataclasses.replace(base, assignment_unroll=8))
         },
     }

@@ -90,7 +90,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["assignment_cost", "linear_sum_assignment"]
+__all__ = ["assignment_cost", "assignment_cost_warm", "linear_sum_assignment"]
 
 _INF = float("inf")
 
@@ -198,14 +198,39 @@ def _presolve(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]
     return u, v, col4row, row4col
 
 
-def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
-    """Core solver on a finite float32 [n, n] matrix; returns int32 [n]."""
+def _warm_presolve(c: jax.Array, v: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """``_presolve`` from given column potentials ``v`` (a previous solve's) instead of column reduction.
+
+    Any finite ``v`` is a valid start: with ``u[i] = min_j (c[i, j] - v[j])`` every reduced cost is
+    ``>= 0`` and, with no row matched yet, there is no tight-edge condition to meet. ``v`` is shifted
+    to ``min(v) = 0`` first (the optimum is unchanged by a constant shift; repeated warm starts would
+    otherwise drift). Then ``_ARR_ROUNDS`` augmenting row reduction rounds: where the optimal matching
+    has barely changed since ``v`` was computed, most rows claim their old column in the first round.
+    """
+    n = c.shape[0]
+    v = (v - jnp.min(v)).astype(jnp.float32)
+    u = jnp.min(c - v[None, :], axis=1)
+    col4row = row4col = jnp.full((n,), -1, jnp.int32)
+    for _ in range(_ARR_ROUNDS):
+        u, v, col4row, row4col = _arr_round(c, u, v, col4row, row4col)
+    return u, v, col4row, row4col
+
+
+def _solve(c: jax.Array, unroll: int = 1, v_init: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    """Core solver on a finite float32 [n, n] matrix; returns ``col4row`` int32 [n] and the final ``v`` [n].
+
+    ``v_init``: column potentials to start from (``_warm_presolve``); ignored (a cold start) unless all finite.
+    """
     n = c.shape[0]
     i32 = jnp.int32
     f32 = jnp.float32
     idx = jnp.arange(n, dtype=i32)  # used for both rows and columns
 
-    u0, v0, col4row0, row4col0 = _presolve(c)
+    start = _presolve(c)
+    if v_init is not None:
+        warm = jnp.all(jnp.isfinite(v_init))
+        start = jax.tree_util.tree_map(partial(jnp.where, warm), _warm_presolve(c, jnp.where(warm, v_init, 0.0)), start)
+    u0, v0, col4row0, row4col0 = start
     free0 = col4row0 < 0
     cur0 = jnp.where(jnp.any(free0), jnp.argmax(free0), n).astype(i32)
 
@@ -321,7 +346,7 @@ def _solve(c: jax.Array, unroll: int = 1) -> jax.Array:
         return s
 
     final = jax.lax.while_loop(cond, trip, state0)
-    return _repair(final["col4row"])
+    return _repair(final["col4row"]), final["v"]
 
 
 def _repair(col4row: jax.Array) -> jax.Array:
@@ -363,14 +388,22 @@ def linear_sum_assignment(cost: jax.Array, unroll: int = 1) -> jax.Array:
     deterministic).  See the module docstring for the algorithm, complexity
     and the behaviour on ties and NaN/inf.
     """
+    return _solve_checked(cost, unroll, None)[0]
+
+
+def _solve_checked(cost, unroll: int, duals) -> tuple[jax.Array, jax.Array]:
     _check_shape(cost)
     if not isinstance(unroll, int) or unroll < 1:
         raise ValueError(f"unroll must be an integer >= 1, got {unroll!r}")
     c = jax.lax.stop_gradient(jnp.asarray(cost)).astype(jnp.float32)
     n = c.shape[0]
+    if duals is not None:
+        duals = jax.lax.stop_gradient(jnp.asarray(duals, jnp.float32))
+        if duals.shape != (n,):
+            raise ValueError(f"duals must have shape ({n},) for a cost matrix of shape {c.shape}, got {duals.shape}")
     if n == 0:
-        return jnp.zeros((0,), jnp.int32)
-    return _solve(_sanitize(c), unroll)
+        return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.float32)
+    return _solve(_sanitize(c), unroll, duals)
 
 
 def assignment_cost(cost: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Array]:
@@ -394,3 +427,30 @@ def assignment_cost(cost: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Ar
     col_for_row = linear_sum_assignment(cost, unroll)
     assigned = jnp.take_along_axis(cost, col_for_row[:, None], axis=1)[:, 0]
     return col_for_row, assigned
+
+
+def assignment_cost_warm(cost: jax.Array, duals: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """:func:`assignment_cost` warm-started from the column potentials of a previous solve.
+
+    For a sequence of similar matrices (agents that moved a little since the last step): pass the
+    ``duals`` this function returned last time.  The result is the same optimal assignment as a cold
+    solve (any finite potentials are a valid start, see ``_warm_presolve``); only the number of loop
+    trips changes, and it falls where the matching changed little.  ``duals`` with any NaN or inf (e.g.
+    ``jnp.full(n, jnp.nan)`` on the first step of an episode) means a cold start.
+
+    Args:
+      cost: ``[n, n]`` real array.
+      duals: ``[n]`` column potentials (float32), or NaN for a cold start.
+      unroll: as for :func:`linear_sum_assignment`.
+
+    Returns:
+      ``(col_for_row, assigned, duals)``: as :func:`assignment_cost`, plus this solve's column
+      potentials ``[n]`` float32 to pass to the next call.
+
+    Raises:
+      ValueError: at trace time if ``cost`` is not square or ``duals`` is not ``[n]``.
+    """
+    cost = jnp.asarray(cost)
+    col_for_row, new_duals = _solve_checked(cost, unroll, duals)
+    assigned = jnp.take_along_axis(cost, col_for_row[:, None], axis=1)[:, 0]
+    return col_for_row, assigned, new_duals

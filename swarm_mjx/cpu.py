@@ -67,7 +67,7 @@ class CpuEnv:
         self.data.qpos[:] = qpos
         self.data.mocap_pos[:] = mocap
         mujoco.mj_forward(self.model, self.data)
-        self._info = {"step": np.zeros((), np.int32)}
+        self._info = jax.tree.map(np.asarray, self.env.initial_info())
         obs = jax.tree.map(np.asarray, self._observe(self.snapshot()))
         zeros = {k: 0.0 for k in self.env.zero_metrics()}
         return CpuStep(obs, np.zeros(self.env.n_agents, np.float32), False, False, zeros)
@@ -107,7 +107,7 @@ class CpuEnv:
         prev = self.snapshot()
         fault = self.physics_step(np.asarray(ctrl, np.float64))
         out = self._evaluate(prev, self.snapshot(), self._info, invalid, fault)
-        self._info = {"step": np.asarray(out.info["step"])}
+        self._info = jax.tree.map(np.asarray, out.info)
         return CpuStep(
             obs=jax.tree.map(np.asarray, out.obs),
             reward=np.asarray(out.reward, np.float32),

@@ -71,6 +71,9 @@ class EnvConfig:
     assignment_unroll: int = 1
     """Solver steps per loop trip of the optimal assignment (coverage, formation); same results for any
     value (``swarm_mjx.assign``)."""
+    assignment_warm_start: bool = True
+    """Start each step's optimal assignment from the previous step's dual potentials (carried in
+    ``info['assign_duals']``; cold on an episode's first step). The same optimum, fewer solver steps."""
 
     def validate(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 1:
@@ -259,7 +262,7 @@ class SwarmEnv:
         qpos, mocap = self.initial(key)
         data = mjx.make_data(self.mjx_model).replace(qpos=qpos, mocap_pos=mocap)
         snap = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
-        info = {"step": jnp.zeros((), jnp.int32)}
+        info = self.initial_info()
         return State(
             data=data,
             obs=self.observe(snap),
@@ -270,11 +273,15 @@ class SwarmEnv:
             info=info,
         )
 
+    def initial_info(self) -> dict[str, jax.Array]:
+        """``State.info`` of a fresh episode: the step counter and what the task carries between steps."""
+        return {"step": jnp.zeros((), jnp.int32), **self._task_carry0()}
+
     def zero_metrics(self) -> dict[str, jax.Array]:
         """The metrics dict of ``step`` with zero values (its shapes, without running the task)."""
         m = self.mj_model
         snap = self.snapshot(jnp.zeros(m.nq), jnp.zeros(m.nv), jnp.zeros((m.nmocap, 3)))
-        shapes = jax.eval_shape(lambda: self.evaluate(snap, snap, {"step": jnp.zeros((), jnp.int32)}, False))
+        shapes = jax.eval_shape(lambda: self.evaluate(snap, snap, self.initial_info(), False))
         return {k: jnp.zeros(v.shape, v.dtype) for k, v in shapes.metrics.items()}
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -405,7 +412,8 @@ class SwarmEnv:
         unstable = ~(finite & speed_ok) | jnp.asarray(fault)
         clean = lambda s: Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))  # noqa: E731
         prev, cur = clean(prev), clean(cur)
-        terms, done, metrics = self._task(prev, cur)
+        carry = {k: info[k] for k in self._task_carry0()}
+        terms, done, metrics, carry = self._task(prev, cur, carry)
         reward = sum(terms.values())
         # Logged from team 0's side: soccer's terms are zero-sum, so a mean over everyone is always 0.
         first_team = np.asarray(self.team) == 0
@@ -419,7 +427,7 @@ class SwarmEnv:
             terminated=terminated,
             truncated=(step >= self.config.episode_length) & ~terminated,
             metrics=metrics,
-            info={**info, "step": step},
+            info={**info, **carry, "step": step},
         )
 
     def observe(self, snap: Snapshot) -> Obs:
@@ -443,9 +451,15 @@ class SwarmEnv:
     def _entities(self, snap: Snapshot) -> jax.Array:
         raise NotImplementedError
 
-    def _task(self, prev: Snapshot, cur: Snapshot) -> tuple[dict, jax.Array, dict]:
-        """Returns (reward terms {name: [N]} already weighted, terminal flag, metrics)."""
+    def _task(self, prev: Snapshot, cur: Snapshot, carry: dict) -> tuple[dict, jax.Array, dict, dict]:
+        """Returns (reward terms {name: [N]} already weighted, terminal flag, metrics, carry).
+
+        ``carry``: what the task keeps from step to step (the keys of ``_task_carry0``; returned updated)."""
         raise NotImplementedError
+
+    def _task_carry0(self) -> dict[str, jax.Array]:
+        """The task's carry on an episode's first step (kept in ``State.info``; none by default)."""
+        return {}
 
 
 # ----- helpers the scenes share -------------------------------------------------------------------

@@ -54,7 +54,8 @@ class AutoReset(Wrapper):
         return state.replace(info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
-        inner = state.replace(info={"step": state.info["step"]})
+        own = self.env.initial_info().keys()  # the env's own info ("step", the task's carry)
+        inner = state.replace(info={k: state.info[k] for k in own})
         nxt = self.env.step(inner, action)
         done = nxt.terminated | nxt.truncated
         rng, sub = jax.random.split(state.info["rng"])
@@ -62,7 +63,7 @@ class AutoReset(Wrapper):
         pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)  # noqa: E731
         ret = state.info["episode_return"] + nxt.reward
         info = {
-            "step": jnp.where(done, 0, nxt.info["step"]),
+            **pick({k: fresh.info[k] for k in own}, {k: nxt.info[k] for k in own}),
             "rng": rng,
             "final_obs": nxt.obs,
             "episode_return": jnp.where(done, 0.0, ret),

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from swarm_mjx.assign import assignment_cost, linear_sum_assignment
+from swarm_mjx.assign import assignment_cost, assignment_cost_warm, linear_sum_assignment
 
 _lsa = jax.jit(linear_sum_assignment)
 
@@ -208,12 +208,15 @@ def test_bad_unroll_raises():
         linear_sum_assignment(jnp.zeros((3, 3)), 0)
 
 
-def _presolve_checks(cost: np.ndarray, tol: float) -> int:
-    """The pre-loop phase's invariant; returns the number of rows it left free."""
-    from swarm_mjx.assign import _presolve, _sanitize
+def _presolve_checks(cost: np.ndarray, tol: float, v_init=None) -> int:
+    """The pre-loop phase's invariant (cold, or warm from ``v_init``); returns the number of rows it left free."""
+    from swarm_mjx.assign import _presolve, _sanitize, _warm_presolve
 
     c = np.asarray(_sanitize(jnp.asarray(cost, jnp.float32)))
-    u, v, col4row, row4col = map(np.asarray, jax.jit(_presolve)(jnp.asarray(c)))
+    if v_init is None:
+        u, v, col4row, row4col = map(np.asarray, jax.jit(_presolve)(jnp.asarray(c)))
+    else:
+        u, v, col4row, row4col = map(np.asarray, jax.jit(_warm_presolve)(jnp.asarray(c), jnp.asarray(v_init)))
     n = c.shape[0]
     reduced = c.astype(np.float64) - u[:, None] - v[None, :]
     scale = tol * (np.abs(c).max() + 1.0)
@@ -279,3 +282,48 @@ def test_presolve_rounds_and_flips_do_not_change_optimality(monkeypatch, rounds,
     out = np.asarray(jax.jit(jax.vmap(lambda c: linear_sum_assignment(c)))(costs))
     for c, p in zip(costs, out, strict=True):
         _check(c, p)
+
+
+@pytest.mark.parametrize("n", [2, 12, 30])
+def test_warm_presolve_dual_feasible_and_tight(n):
+    """From any finite column potentials (a previous solve's, or arbitrary) the warm start keeps the invariant."""
+    rng = np.random.default_rng(300 + n)
+    for _ in range(4):
+        cost = _distance_cost(rng, n)
+        v_prev = np.asarray(assignment_cost_warm(cost, jnp.full(n, jnp.nan))[2])
+        moved = cost + rng.normal(0, 0.05, cost.shape).astype(np.float32)
+        _presolve_checks(moved, 1e-6, v_prev)
+        _presolve_checks(moved, 1e-6, rng.normal(0, 10, n).astype(np.float32))
+
+
+def test_warm_start_matches_scipy_along_a_trajectory():
+    """Warm starts along moving points (and from stale duals) give scipy's optimum and a permutation."""
+    rng = np.random.default_rng(31)
+    batch, n = 16, 30
+    agents = rng.uniform(-1, 1, (batch, n, 2))
+    marks = rng.uniform(-1, 1, (batch, n, 2))
+    solve = jax.jit(jax.vmap(assignment_cost_warm))
+    duals = jnp.full((batch, n), jnp.nan)
+    for t in range(12):
+        agents = agents + rng.normal(0, 0.1, agents.shape) if t != 6 else rng.uniform(-1, 1, agents.shape)
+        cost = np.linalg.norm(agents[:, :, None] - marks[:, None], axis=-1).astype(np.float32)
+        perm, assigned, duals = solve(jnp.asarray(cost), duals)
+        assert np.all(np.isfinite(np.asarray(duals)))
+        for b in range(batch):
+            _check(cost[b], perm[b])
+            np.testing.assert_allclose(float(np.asarray(assigned[b]).sum()), _opt_cost(cost[b]), rtol=1e-5)
+
+
+def test_warm_start_nan_duals_is_the_cold_solve():
+    rng = np.random.default_rng(32)
+    cost = _distance_cost(rng, 20, (8,))
+    cold = jax.vmap(assignment_cost)(cost)
+    duals = jnp.full((8, 20), jnp.nan).at[:, 3].set(1.0)  # any non-finite entry: cold
+    warm = jax.vmap(assignment_cost_warm)(cost, duals)
+    np.testing.assert_array_equal(np.asarray(warm[0]), np.asarray(cold[0]))
+    np.testing.assert_array_equal(np.asarray(warm[1]), np.asarray(cold[1]))
+
+
+def test_warm_start_bad_duals_shape_raises():
+    with pytest.raises(ValueError, match=r"duals must have shape \(4,\)"):
+        assignment_cost_warm(jnp.zeros((4, 4)), jnp.zeros(3))

@@ -189,18 +189,28 @@ def snap_of(env, pos, landmarks=None, ball=(0.0, 0.0)):
     return Snapshot(jnp.asarray(pos, jnp.float32), jnp.zeros((n, 2)), jnp.asarray(ball, jnp.float32), z, lm)
 
 
-def test_coverage_reward_is_scipy_optimal_assignment():
-    env = swarm_mjx.make("coverage", n_agents=12)
+def first_step_task(env):
+    """The scene's task on an episode's first step (its carry as after a reset), without the carry."""
+    return jax.jit(lambda prev, cur: env._task(prev, cur, env._task_carry0())[:3])
+
+
+@pytest.mark.parametrize("warm_start", [True, False])
+def test_coverage_reward_is_scipy_optimal_assignment(warm_start):
+    env = swarm_mjx.make("coverage", n_agents=12, assignment_warm_start=warm_start)
     rng = np.random.default_rng(0)
     task = jax.jit(env._task)
-    for _ in range(5):
-        pos, lm = rng.uniform(-1, 1, (12, 2)), rng.uniform(-1, 1, (12, 2))
+    carry = env._task_carry0()
+    pos, lm = rng.uniform(-1, 1, (12, 2)), rng.uniform(-1, 1, (12, 2))
+    for t in range(8):
+        # Half the steps a small move (the warm start's case), half a fresh draw (a stale warm start).
+        pos = pos + rng.normal(0, 0.1, pos.shape) if t % 2 else rng.uniform(-1, 1, (12, 2))
         dist = np.linalg.norm(pos[:, None] - lm[None], axis=-1)
         r, c = linear_sum_assignment(dist)
         s = snap_of(env, pos, lm)
-        terms, done, _ = task(s, s)
+        terms, done, _, carry = task(s, s, carry)
         np.testing.assert_allclose(terms["coverage"], -dist[r, c].mean(), rtol=1e-5)
         assert not bool(done)
+    assert set(carry) == ({"assign_duals"} if warm_start else set())
 
 
 def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
@@ -208,11 +218,12 @@ def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
     centre = jnp.array([0.2, -0.3])
     inner, outer = env.targets(centre)
     pos = np.concatenate([np.asarray(outer)[::-1], np.asarray(inner)])  # any order: assignment decides
-    terms, done, metrics = jax.jit(env._task)(*[snap_of(env, pos, centre[None])] * 2)
+    task = first_step_task(env)
+    terms, done, metrics = task(*[snap_of(env, pos, centre[None])] * 2)
     assert bool(done) and metrics["success"] == 1.0
     np.testing.assert_allclose(terms["formation"], 0.0, atol=1e-5)
     pos[0] += np.array([0.0, 0.15])
-    terms, done, _ = jax.jit(env._task)(*[snap_of(env, pos, centre[None])] * 2)
+    terms, done, _ = task(*[snap_of(env, pos, centre[None])] * 2)
     assert not bool(done)
     # Oracle: split by distance to the landmark, then scipy within each team.
     order = np.argsort(np.linalg.norm(pos - np.asarray(centre), axis=-1), kind="stable")
@@ -236,7 +247,7 @@ def test_pentagon_targets_for_ten():
 def test_soccer_goal_scores_and_near_miss_does_not():
     env = swarm_mjx.make("soccer", n_agents=4)
     pos = np.array([[-0.5, 0.0], [-0.5, 0.3], [0.5, 0.0], [0.5, 0.3]])
-    task = jax.jit(env._task)
+    task = first_step_task(env)
     before = snap_of(env, pos, ball=(1.15, 0.1))
     terms, done, m = task(before, snap_of(env, pos, ball=(1.21, 0.1)))
     assert bool(done) and m["goal_red"] == 1.0 and m["goal_blue"] == 0.0
@@ -299,20 +310,37 @@ def test_nan_state_ends_episode_with_masked_reward(scene):
     assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))
 
 
+def batch_rollout(env, steps: int, num_envs: int = 3) -> list:
+    """The batched, auto-resetting states of a fixed-seed random-action rollout."""
+    benv = wrappers.batch(env, num_envs)
+    state = benv.reset(jax.random.PRNGKey(4))
+    step = jax.jit(benv.step)
+    states = []
+    for k in jax.random.split(jax.random.PRNGKey(5), steps):
+        state = step(state, random_actions(k, env, (num_envs,)))
+        states.append(state)
+    return states
+
+
 def test_velocity_pipeline_changes_nothing_but_speed(scene):
     """The 'velocity' pipeline gives the full pipeline's rollout to the bit (unrolling is exact by
     construction: ``lax.fori_loop``'s ``unroll``; the assignment's is tested in test_assign.py)."""
     envs = [small_env(scene, pipeline="full"), small_env(scene, pipeline="velocity")]
-    rollouts = []
-    for env in envs:
-        benv = wrappers.batch(env, 3)
-        state = benv.reset(jax.random.PRNGKey(4))
-        step = jax.jit(benv.step)
-        out = []
-        for k in jax.random.split(jax.random.PRNGKey(5), 8):
-            state = step(state, random_actions(k, env, (3,)))
-            out.append((state.data.qpos, state.data.qvel, state.reward, state.terminated))
-        rollouts.append(out)
+    rollouts = [[(s.data.qpos, s.data.qvel, s.reward, s.terminated) for s in batch_rollout(env, 8)] for env in envs]
     for a, b in zip(*rollouts, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.mark.parametrize("scene", ["coverage", "formation"])
+def test_assignment_warm_start_changes_nothing_but_speed(scene):
+    """Warm-starting each step's assignment from the last step's duals gives the cold rewards; the duals
+    are carried in ``info`` and reset (NaN: cold) with the episode."""
+    envs = [small_env(scene, n_agents=8, episode_length=5, assignment_warm_start=w) for w in (False, True)]
+    cold, warm = (batch_rollout(env, 12) for env in envs)
+    for state in warm:
+        duals = np.asarray(state.info["assign_duals"]).reshape(3, -1)
+        done = np.asarray(state.terminated | state.truncated)
+        assert np.all(np.isnan(duals[done])) and np.all(np.isfinite(duals[~done]))
+    assert "assign_duals" not in envs[0].initial_info()
+    np.testing.assert_allclose([s.reward for s in warm], [s.reward for s in cold], rtol=1e-6)

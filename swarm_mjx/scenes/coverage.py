@@ -48,11 +48,20 @@ class Coverage(SwarmEnv):
     def _entities(self, snap: Snapshot) -> jax.Array:
         return snap.landmarks[None, :, :] - snap.pos[:, None, :]  # [N, L, 2]
 
-    def _task(self, prev: Snapshot, cur: Snapshot):
+    def _task_carry0(self):
+        if not self.config.assignment_warm_start:
+            return {}
+        return {"assign_duals": jnp.full(self.n_landmarks, jnp.nan, jnp.float32)}  # NaN: a cold start
+
+    def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
-        _, assigned = assign.assignment_cost(dist, self.config.assignment_unroll)
+        if self.config.assignment_warm_start:
+            _, assigned, duals = assign.assignment_cost_warm(dist, carry["assign_duals"], self.config.assignment_unroll)
+            carry = {"assign_duals": duals}
+        else:
+            _, assigned = assign.assignment_cost(dist, self.config.assignment_unroll)
         success = jnp.all(assigned < self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}
         metrics = {"success": success.astype(jnp.float32), "mean_assigned_distance": jnp.mean(assigned)}
-        return terms, success, metrics
+        return terms, success, metrics, carry

@@ -82,22 +82,36 @@ class Formation(SwarmEnv):
     def _entities(self, snap: Snapshot) -> jax.Array:
         return snap.landmarks[None, :, :] - snap.pos[:, None, :]  # [N, 1, 2]
 
-    def assigned_distances(self, snap: Snapshot) -> jax.Array:
-        """[N] each agent's distance to its target, agents ordered by their distance to the landmark."""
+    def ring_costs(self, snap: Snapshot) -> jax.Array:
+        """[2, n/2, n/2] agent-target distances per ring, agents ordered by their distance to the landmark."""
         m = self.n_agents // 2
         centre = snap.landmarks[0]
         order = jnp.argsort(jnp.linalg.norm(snap.pos - centre, axis=-1), stable=True)
         inner_t, outer_t = self.targets(centre)
         teams = jnp.stack([snap.pos[order[:m]], snap.pos[order[m:]]])  # [2, m, 2]
-        cost = jnp.linalg.norm(teams[:, :, None, :] - jnp.stack([inner_t, outer_t])[:, None, :, :], axis=-1)
+        return jnp.linalg.norm(teams[:, :, None, :] - jnp.stack([inner_t, outer_t])[:, None, :, :], axis=-1)
+
+    def assigned_distances(self, snap: Snapshot) -> jax.Array:
+        """[N] each agent's distance to its target, agents ordered by their distance to the landmark."""
         # Both rings' solves in one batched loop (half the sequential trips of two solves).
         solve = jax.vmap(lambda c: assign.assignment_cost(c, self.config.assignment_unroll)[1])
-        return solve(cost).reshape(-1)
+        return solve(self.ring_costs(snap)).reshape(-1)
 
-    def _task(self, prev: Snapshot, cur: Snapshot):
-        assigned = self.assigned_distances(cur)
+    def _task_carry0(self):
+        if not self.config.assignment_warm_start:
+            return {}
+        return {"assign_duals": jnp.full((2, self.n_agents // 2), jnp.nan, jnp.float32)}  # NaN: a cold start
+
+    def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
+        if self.config.assignment_warm_start:
+            unroll = self.config.assignment_unroll
+            solve = jax.vmap(lambda c, v: assign.assignment_cost_warm(c, v, unroll))
+            _, assigned, duals = solve(self.ring_costs(cur), carry["assign_duals"])
+            assigned, carry = assigned.reshape(-1), {"assign_duals": duals}
+        else:
+            assigned = self.assigned_distances(cur)
         success = jnp.all(assigned < self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight
         terms = {"formation": jnp.full(self.n_agents, value)}
         metrics = {"success": success.astype(jnp.float32), "mean_assigned_distance": jnp.mean(assigned)}
-        return terms, success, metrics
+        return terms, success, metrics, carry

@@ -114,7 +114,7 @@ class Soccer(SwarmEnv):
         d = jnp.linalg.norm(snap.pos - snap.ball_pos, axis=-1).reshape(2, self.n_per_team)
         return jnp.min(d, axis=-1)
 
-    def _task(self, prev: Snapshot, cur: Snapshot):
+    def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         cfg = self.config
         red_goal, blue_goal = self.goals(cur)
         goal = red_goal.astype(jnp.float32) - blue_goal.astype(jnp.float32)
@@ -130,4 +130,4 @@ class Soccer(SwarmEnv):
         side = jnp.where(jnp.asarray(self.team) == 0, 1.0, -1.0)
         terms = {k: side * v for k, v in red.items()}
         metrics = {"goal_red": red_goal.astype(jnp.float32), "goal_blue": blue_goal.astype(jnp.float32)}
-        return terms, red_goal | blue_goal, metrics
+        return terms, red_goal | blue_goal, metrics, carry

@@ -216,8 +216,9 @@ def _warm_presolve(c: jax.Array, v: jax.Array) -> tuple[jax.Array, jax.Array, ja
     return u, v, col4row, row4col
 
 
-def _solve(c: jax.Array, unroll: int = 1, v_init: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
-    """Core solver on a finite float32 [n, n] matrix; returns ``col4row`` int32 [n] and the final ``v`` [n].
+def _solve(c: jax.Array, unroll: int = 1, v_init: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Core solver on a finite float32 [n, n] matrix; returns ``col4row`` int32 [n], the final ``v`` [n] and
+    the number of solver steps the loop took (int32; ``bench/assign_trips.py`` counts them).
 
     ``v_init``: column potentials to start from (``_warm_presolve``); ignored (a cold start) unless all finite.
     """
@@ -346,7 +347,7 @@ def _solve(c: jax.Array, unroll: int = 1, v_init: jax.Array | None = None) -> tu
         return s
 
     final = jax.lax.while_loop(cond, trip, state0)
-    return _repair(final["col4row"]), final["v"]
+    return _repair(final["col4row"]), final["v"], final["it"]
 
 
 def _repair(col4row: jax.Array) -> jax.Array:
@@ -391,7 +392,7 @@ def linear_sum_assignment(cost: jax.Array, unroll: int = 1) -> jax.Array:
     return _solve_checked(cost, unroll, None)[0]
 
 
-def _solve_checked(cost, unroll: int, duals) -> tuple[jax.Array, jax.Array]:
+def _solve_checked(cost, unroll: int, duals) -> tuple[jax.Array, jax.Array, jax.Array]:
     _check_shape(cost)
     if not isinstance(unroll, int) or unroll < 1:
         raise ValueError(f"unroll must be an integer >= 1, got {unroll!r}")
@@ -402,7 +403,7 @@ def _solve_checked(cost, unroll: int, duals) -> tuple[jax.Array, jax.Array]:
         if duals.shape != (n,):
             raise ValueError(f"duals must have shape ({n},) for a cost matrix of shape {c.shape}, got {duals.shape}")
     if n == 0:
-        return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.float32)
+        return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.float32), jnp.zeros((), jnp.int32)
     return _solve(_sanitize(c), unroll, duals)
 
 
@@ -451,6 +452,6 @@ def assignment_cost_warm(cost: jax.Array, duals: jax.Array, unroll: int = 1) -> 
       ValueError: at trace time if ``cost`` is not square or ``duals`` is not ``[n]``.
     """
     cost = jnp.asarray(cost)
-    col_for_row, new_duals = _solve_checked(cost, unroll, duals)
+    col_for_row, new_duals, _ = _solve_checked(cost, unroll, duals)
     assigned = jnp.take_along_axis(cost, col_for_row[:, None], axis=1)[:, 0]
     return col_for_row, assigned, new_duals

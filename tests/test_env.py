@@ -210,7 +210,7 @@ def test_coverage_reward_is_scipy_optimal_assignment(warm_start):
         terms, done, _, carry = task(s, s, carry)
         np.testing.assert_allclose(terms["coverage"], -dist[r, c].mean(), rtol=1e-5)
         assert not bool(done)
-    assert set(carry) == ({"assign_duals"} if warm_start else set())
+    assert set(carry) == ({"assign_duals", "assign_warm"} if warm_start else set())
 
 
 def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
@@ -335,12 +335,12 @@ def test_velocity_pipeline_changes_nothing_but_speed(scene):
 @pytest.mark.parametrize("scene", ["coverage", "formation"])
 def test_assignment_warm_start_changes_nothing_but_speed(scene):
     """Warm-starting each step's assignment from the last step's duals gives the cold rewards; the duals
-    are carried in ``info`` and reset (NaN: cold) with the episode."""
+    are carried in ``info`` and reset (a cold start) with the episode."""
     envs = [small_env(scene, n_agents=8, episode_length=5, assignment_warm_start=w) for w in (False, True)]
     cold, warm = (batch_rollout(env, 12) for env in envs)
     for state in warm:
-        duals = np.asarray(state.info["assign_duals"]).reshape(3, -1)
         done = np.asarray(state.terminated | state.truncated)
-        assert np.all(np.isnan(duals[done])) and np.all(np.isfinite(duals[~done]))
+        np.testing.assert_array_equal(np.asarray(state.info["assign_warm"]), ~done)  # cold after a reset
+        assert np.all(np.isfinite(np.asarray(state.info["assign_duals"])))
     assert "assign_duals" not in envs[0].initial_info()
     np.testing.assert_allclose([s.reward for s in warm], [s.reward for s in cold], rtol=1e-6)

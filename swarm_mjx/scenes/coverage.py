@@ -9,7 +9,7 @@ import jax.numpy as jnp
 
 from swarm_mjx import assign
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import AGENT_RGBA, compose_arena
+from swarm_mjx.scenes.common import AGENT_RGBA, assign_warm, assignment_carry0, compose_arena
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,13 +51,12 @@ class Coverage(SwarmEnv):
     def _task_carry0(self):
         if not self.config.assignment_warm_start:
             return {}
-        return {"assign_duals": jnp.full(self.n_landmarks, jnp.nan, jnp.float32)}  # NaN: a cold start
+        return assignment_carry0((self.n_landmarks,))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
         if self.config.assignment_warm_start:
-            _, assigned, duals = assign.assignment_cost_warm(dist, carry["assign_duals"], self.config.assignment_unroll)
-            carry = {"assign_duals": duals}
+            assigned, carry = assign_warm(dist, carry, self.config.assignment_unroll)
         else:
             _, assigned = assign.assignment_cost(dist, self.config.assignment_unroll)
         success = jnp.all(assigned < self.config.success_radius)

@@ -17,7 +17,7 @@ import numpy as np
 
 from swarm_mjx import assign
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import compose_arena
+from swarm_mjx.scenes.common import assign_warm, assignment_carry0, compose_arena
 
 INNER_RGBA = (0.25, 0.45, 0.9, 1.0)
 
@@ -100,14 +100,12 @@ class Formation(SwarmEnv):
     def _task_carry0(self):
         if not self.config.assignment_warm_start:
             return {}
-        return {"assign_duals": jnp.full((2, self.n_agents // 2), jnp.nan, jnp.float32)}  # NaN: a cold start
+        return assignment_carry0((2, self.n_agents // 2))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         if self.config.assignment_warm_start:
-            unroll = self.config.assignment_unroll
-            solve = jax.vmap(lambda c, v: assign.assignment_cost_warm(c, v, unroll))
-            _, assigned, duals = solve(self.ring_costs(cur), carry["assign_duals"])
-            assigned, carry = assigned.reshape(-1), {"assign_duals": duals}
+            assigned, carry = assign_warm(self.ring_costs(cur), carry, self.config.assignment_unroll)
+            assigned = assigned.reshape(-1)
         else:
             assigned = self.assigned_distances(cur)
         success = jnp.all(assigned < self.config.success_radius)

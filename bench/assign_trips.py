@@ -7,8 +7,9 @@ On a GPU each ``while_loop`` trip costs a fixed latency and a batch runs as many
 member, so the trip counts (per-step mean over the batch, per-step maximum) are what the reward's
 assignment costs there. The agents follow random actions in the real env (MJX physics); each step's
 agent-landmark distances are solved cold (column reduction) and warm (from the previous step's duals, as
-the env does with ``assignment_warm_start``), and both are checked to reach the same optimum. Prints a
-table, writes JSON.
+the env does with ``assignment_warm_start``), and both are checked to reach the same optimum. The
+"warm, out of step" column makes a random 1 in 50 of the envs solve cold each step, as where episodes
+end at different times (each env's first step is cold). Prints a table, writes JSON.
 """
 
 from __future__ import annotations
@@ -60,25 +61,33 @@ def main() -> None:
     pos, marks = positions(args.n, args.envs, args.steps, args.seed)
     cold, warm = _solver(False), _solver(True)
     duals = jnp.full((args.envs, args.n), jnp.nan, jnp.float32)  # the first step is cold in both
+    duals_mixed = duals
+    rng = np.random.default_rng(args.seed)
     rows = []
     for t in range(args.steps):
         cost = jnp.asarray(np.linalg.norm(pos[t][:, :, None] - marks[:, None], axis=-1), jnp.float32)
         total_c, _, trips_c = cold(cost, duals)
         total_w, duals, trips_w = warm(cost, duals)
-        np.testing.assert_allclose(np.asarray(total_w), np.asarray(total_c), rtol=1e-5)  # the same optimum
-        trips_c, trips_w = np.asarray(trips_c), np.asarray(trips_w)
+        first_step = jnp.asarray(rng.uniform(size=(args.envs, 1)) < 1 / 50)
+        total_m, duals_mixed, trips_m = warm(cost, jnp.where(first_step, jnp.nan, duals_mixed))
+        for total in (total_w, total_m):
+            np.testing.assert_allclose(np.asarray(total), np.asarray(total_c), rtol=1e-5)  # the same optimum
+        trips_c, trips_w, trips_m = np.asarray(trips_c), np.asarray(trips_w), np.asarray(trips_m)
         rows.append(
             {"step": t, "cold_mean": float(trips_c.mean()), "cold_max": int(trips_c.max()),
-             "warm_mean": float(trips_w.mean()), "warm_max": int(trips_w.max())}
+             "warm_mean": float(trips_w.mean()), "warm_max": int(trips_w.max()),
+             "mixed_mean": float(trips_m.mean()), "mixed_max": int(trips_m.max())}
         )  # fmt: skip
     later = rows[1:]  # step 0 is cold for both
-    summary = {k: float(np.mean([r[k] for r in later])) for k in ("cold_mean", "cold_max", "warm_mean", "warm_max")}
+    keys = ("cold_mean", "cold_max", "warm_mean", "warm_max", "mixed_mean", "mixed_max")
+    summary = {k: float(np.mean([r[k] for r in later])) for k in keys}
     meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
     meta.update(n=args.n, envs=args.envs, steps=args.steps, seed=args.seed)
     print(f"coverage-{args.n}, {args.envs} envs, steps 1-{args.steps - 1} (averaged over steps)")
     print("| solve | trips, batch mean | trips, batch max |\n|---|---|---|")
     print(f"| cold | {summary['cold_mean']:.1f} | {summary['cold_max']:.1f} |")
     print(f"| warm | {summary['warm_mean']:.1f} | {summary['warm_max']:.1f} |")
+    print(f"| warm, out of step (1 in 50 cold) | {summary['mixed_mean']:.1f} | {summary['mixed_max']:.1f} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"meta": meta, "summary": summary, "rows": rows}, indent=1))
     print(f"wrote {args.out}")

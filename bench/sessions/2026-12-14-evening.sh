@@ -21,12 +21,12 @@ step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and th
   timeout -s TERM "$lim" "$@" > "$OUT/$name.log" 2>&1; echo "rc=$?" >> "$OUT/$name.log"
 }
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
-step env_levers 200 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_levers.json" \
-  --only "baseline" "pipeline='velocity', substep" "assignment_unroll=8" "warm_start" "velocity + substep" \
-  "nearest-agent" "reference" "assignment alone, unroll 1" "assignment alone, unroll 8"
+step env_levers 170 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_levers.json" \
+  --only "baseline" "warm_start" "velocity + substep" "nearest-agent" "assignment alone, unroll 1" \
+  "assignment alone, unroll 8"
 step env_main_fast 100 python3 bench/env_throughput.py --suites main --steps 100 --batches 4096 \
   --all-batches-for none --env-set $FAST --out "$OUT/env_main_fast.json"
-step train_soccer 200 python3 bench/train_throughput.py --scenes soccer --attentions sparse dense --num-envs 1024 \
+step train_soccer 180 python3 bench/train_throughput.py --scenes soccer --attentions sparse dense --num-envs 1024 \
   --updates 2 --out "$OUT/train_throughput_soccer.json"
 XLA_FLAGS="$CMDBUF" step env_levers_cmdbuf 100 python3 bench/env_throughput.py --suites levers --steps 50 \
   --only "baseline" "velocity + substep_unroll=10 + assignment_unroll=8 + warm" "assignment alone, unroll 1" \

@@ -225,14 +225,36 @@ def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
     pos[0] += np.array([0.0, 0.15])
     terms, done, _ = task(*[snap_of(env, pos, centre[None])] * 2)
     assert not bool(done)
-    # Oracle: split by distance to the landmark, then scipy within each team.
+    np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
+
+
+def formation_oracle(env, pos, centre) -> float:
+    """The formation reward by hand: split by distance to the landmark, then scipy within each team."""
+    inner, outer = env.targets(jnp.asarray(centre))
+    m = env.n_agents // 2
     order = np.argsort(np.linalg.norm(pos - np.asarray(centre), axis=-1), kind="stable")
     cost = 0.0
-    for idx, tgt in ((order[:5], inner), (order[5:], outer)):
+    for idx, tgt in ((order[:m], inner), (order[m:], outer)):
         d = np.linalg.norm(pos[idx][:, None] - np.asarray(tgt)[None], axis=-1)
         r, c = linear_sum_assignment(d)
         cost += np.minimum(d[r, c], 2.0).sum()
-    np.testing.assert_allclose(terms["formation"], -cost / 10, rtol=1e-5)
+    return -cost / env.n_agents
+
+
+def test_formation_warm_start_along_a_trajectory():
+    """Carrying the duals step to step (agents drifting, some crossing between rings) keeps the optimum."""
+    env = swarm_mjx.make("formation", n_agents=10)
+    task = jax.jit(env._task)
+    carry = env._task_carry0()
+    rng = np.random.default_rng(3)
+    centre = np.array([0.1, 0.2])
+    pos = rng.uniform(-1, 1, (10, 2))
+    for _ in range(8):
+        pos = pos + rng.normal(0, 0.1, pos.shape)
+        s = snap_of(env, pos, centre[None])
+        terms, _, _, carry = task(s, s, carry)
+        assert bool(carry["assign_warm"])
+        np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
 
 
 def test_pentagon_targets_for_ten():
@@ -332,15 +354,17 @@ def test_velocity_pipeline_changes_nothing_but_speed(scene):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-@pytest.mark.parametrize("scene", ["coverage", "formation"])
-def test_assignment_warm_start_changes_nothing_but_speed(scene):
-    """Warm-starting each step's assignment from the last step's duals gives the cold rewards; the duals
-    are carried in ``info`` and reset (a cold start) with the episode."""
-    envs = [small_env(scene, n_agents=8, episode_length=5, assignment_warm_start=w) for w in (False, True)]
-    cold, warm = (batch_rollout(env, 12) for env in envs)
-    for state in warm:
+def test_assignment_warm_start_over_auto_resets():
+    """With the warm start (the default) every reward is still the optimum of the step's distances (read
+    back from the step's last observation), and the carry goes cold with each new episode."""
+    env = small_env("coverage", n_agents=8, episode_length=5)
+    assert env.config.assignment_warm_start
+    for state in batch_rollout(env, 12):
         done = np.asarray(state.terminated | state.truncated)
         np.testing.assert_array_equal(np.asarray(state.info["assign_warm"]), ~done)  # cold after a reset
         assert np.all(np.isfinite(np.asarray(state.info["assign_duals"])))
-    assert "assign_duals" not in envs[0].initial_info()
-    np.testing.assert_allclose([s.reward for s in warm], [s.reward for s in cold], rtol=1e-6)
+        dist = np.linalg.norm(np.asarray(state.info["final_obs"].entities, np.float64), axis=-1)  # [B, N, L]
+        for b in range(dist.shape[0]):
+            r, c = linear_sum_assignment(dist[b])
+            np.testing.assert_allclose(state.reward[b], -dist[b][r, c].mean(), rtol=1e-5)
+    assert set(small_env("coverage", assignment_warm_start=False).initial_info()) == {"step"}

@@ -347,8 +347,11 @@ def batch_rollout(env, steps: int, num_envs: int = 3) -> list:
 def test_velocity_pipeline_changes_nothing_but_speed(scene):
     """The 'velocity' pipeline gives the full pipeline's rollout to the bit (unrolling is exact by
     construction: ``lax.fori_loop``'s ``unroll``; the assignment's is tested in test_assign.py)."""
-    envs = [small_env(scene, pipeline="full"), small_env(scene, pipeline="velocity")]
-    rollouts = [[(s.data.qpos, s.data.qvel, s.reward, s.terminated) for s in batch_rollout(env, 8)] for env in envs]
+    rollouts = []
+    for env, reset, step in (jitted(scene, pipeline="full"), jitted(scene)):  # the default: 'velocity'
+        states = rollout(env, step, reset(jax.random.PRNGKey(4)), jax.random.PRNGKey(5), 8)
+        rollouts.append([(s.data.qpos, s.data.qvel, s.reward, s.terminated) for s in states])
+    assert jitted(scene)[0].pipeline == "velocity"
     for a, b in zip(*rollouts, strict=True):
         for x, y in zip(a, b, strict=True):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))

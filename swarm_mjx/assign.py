@@ -51,6 +51,13 @@ flips: n = 30: 141 / 266 -> 73 / 184; n = 100: 982 / 1853 -> 662 / 1401;
 n = 300: 5464 / 8973 -> 4234 / 7257 (the loop cap is ``2 n^2 + n``).
 All-equal and duplicate-row matrices need no loop trips at all.
 
+Warm start
+----------
+:func:`assignment_cost_warm` replaces steps 1-2 by given column potentials ``v`` (those a previous solve
+of a similar matrix ended with) and ``u = min_j (c - v)``, which is dual feasible for any finite ``v``,
+then runs step 3 and the loop as above: the same optimum, fewer loop trips where the matching changed
+little (coverage-30 along MJX rollouts: 66.7 -> 21.7 trips per solve; ``bench/assign_trips.py``).
+
 Shapes / dtypes
 ---------------
 ``cost`` is ``[n, n]`` (any real dtype; the search runs in float32).  The

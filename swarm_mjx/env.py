@@ -73,7 +73,8 @@ class EnvConfig:
     value (``swarm_mjx.assign``)."""
     assignment_warm_start: bool = True
     """Start each step's optimal assignment from the previous step's dual potentials (carried in
-    ``info['assign_duals']``; cold on an episode's first step). The same optimum, fewer solver steps."""
+    ``info['assign_duals']``; ``info['assign_warm']`` is False, a cold start, on an episode's first step).
+    The same optimum in fewer solver steps (``swarm_mjx.assign.assignment_cost_warm``)."""
 
     def validate(self) -> None:
         if not isinstance(self.n_agents, int) or self.n_agents < 1:

@@ -173,15 +173,27 @@ def _arr_round(
     return u_new, v_new, col4row_new, row4col_new
 
 
-def _presolve(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+def _presolve(c: jax.Array, v_init: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Initial duals and partial matching ``(u, v, col4row, row4col)`` before the loop.
 
-    Column reduction, reduction transfer and ``_ARR_ROUNDS`` augmenting row reduction
-    rounds (see the module docstring).  The result is dual feasible
-    (``c - u[:, None] - v[None, :] >= 0``) with every matched edge tight, which is all
-    the shortest-augmenting-path phase needs.  ``col4row[i] = -1`` / ``row4col[j] = -1``
-    mark free rows / columns.
+    Column reduction and reduction transfer (``_cold_start``), or ``_warm_start`` from ``v_init``
+    where that is given and all finite, then ``_ARR_ROUNDS`` augmenting row reduction rounds (see
+    the module docstring).  The result is dual feasible (``c - u[:, None] - v[None, :] >= 0``) with
+    every matched edge tight, which is all the shortest-augmenting-path phase needs.
+    ``col4row[i] = -1`` / ``row4col[j] = -1`` mark free rows / columns.
     """
+    start = _cold_start(c)
+    if v_init is not None:
+        warm = jnp.all(jnp.isfinite(v_init))
+        start = jax.tree_util.tree_map(partial(jnp.where, warm), _warm_start(c, jnp.where(warm, v_init, 0.0)), start)
+    u, v, col4row, row4col = start
+    for _ in range(_ARR_ROUNDS):
+        u, v, col4row, row4col = _arr_round(c, u, v, col4row, row4col)
+    return u, v, col4row, row4col
+
+
+def _cold_start(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """JV's column reduction and reduction transfer: ``(u, v, col4row, row4col)``."""
     n = c.shape[0]
     i32 = jnp.int32
     idx = jnp.arange(n, dtype=i32)
@@ -200,45 +212,36 @@ def _presolve(c: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]
     mu = jnp.min(jnp.where(own, _INF, c - v[None, :]), axis=1)
     u = jnp.where((col4row >= 0) & (mu < _INF), mu, 0.0).astype(jnp.float32)
     v = v - jnp.where(row4col >= 0, u[jnp.maximum(row4col, 0)], 0.0)
-    for _ in range(_ARR_ROUNDS):
-        u, v, col4row, row4col = _arr_round(c, u, v, col4row, row4col)
     return u, v, col4row, row4col
 
 
-def _warm_presolve(c: jax.Array, v: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
-    """``_presolve`` from given column potentials ``v`` (a previous solve's) instead of column reduction.
+def _warm_start(c: jax.Array, v: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The start from given column potentials ``v`` (a previous solve's) instead of column reduction.
 
     Any finite ``v`` is a valid start: with ``u[i] = min_j (c[i, j] - v[j])`` every reduced cost is
     ``>= 0`` and, with no row matched yet, there is no tight-edge condition to meet. ``v`` is shifted
     to ``min(v) = 0`` first (the optimum is unchanged by a constant shift; repeated warm starts would
-    otherwise drift). Then ``_ARR_ROUNDS`` augmenting row reduction rounds: where the optimal matching
+    otherwise drift). In the augmenting row reduction rounds that follow, where the optimal matching
     has barely changed since ``v`` was computed, most rows claim their old column in the first round.
     """
     n = c.shape[0]
     v = (v - jnp.min(v)).astype(jnp.float32)
-    u = jnp.min(c - v[None, :], axis=1)
     col4row = row4col = jnp.full((n,), -1, jnp.int32)
-    for _ in range(_ARR_ROUNDS):
-        u, v, col4row, row4col = _arr_round(c, u, v, col4row, row4col)
-    return u, v, col4row, row4col
+    return jnp.min(c - v[None, :], axis=1), v, col4row, row4col
 
 
 def _solve(c: jax.Array, unroll: int = 1, v_init: jax.Array | None = None) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Core solver on a finite float32 [n, n] matrix; returns ``col4row`` int32 [n], the final ``v`` [n] and
     the number of solver steps the loop took (int32; ``bench/assign_trips.py`` counts them).
 
-    ``v_init``: column potentials to start from (``_warm_presolve``); ignored (a cold start) unless all finite.
+    ``v_init``: column potentials to start from (``_warm_start``); ignored (a cold start) unless all finite.
     """
     n = c.shape[0]
     i32 = jnp.int32
     f32 = jnp.float32
     idx = jnp.arange(n, dtype=i32)  # used for both rows and columns
 
-    start = _presolve(c)
-    if v_init is not None:
-        warm = jnp.all(jnp.isfinite(v_init))
-        start = jax.tree_util.tree_map(partial(jnp.where, warm), _warm_presolve(c, jnp.where(warm, v_init, 0.0)), start)
-    u0, v0, col4row0, row4col0 = start
+    u0, v0, col4row0, row4col0 = _presolve(c, v_init)
     free0 = col4row0 < 0
     cur0 = jnp.where(jnp.any(free0), jnp.argmax(free0), n).astype(i32)
 
@@ -437,18 +440,21 @@ def assignment_cost(cost: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Ar
     return col_for_row, assigned
 
 
-def assignment_cost_warm(cost: jax.Array, duals: jax.Array, unroll: int = 1) -> tuple[jax.Array, jax.Array, jax.Array]:
+def assignment_cost_warm(
+    cost: jax.Array, duals: jax.Array | None, unroll: int = 1
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """:func:`assignment_cost` warm-started from the column potentials of a previous solve.
 
     For a sequence of similar matrices (agents that moved a little since the last step): pass the
     ``duals`` this function returned last time.  The result is the same optimal assignment as a cold
-    solve (any finite potentials are a valid start, see ``_warm_presolve``); only the number of loop
+    solve (any finite potentials are a valid start, see ``_warm_start``); only the number of loop
     trips changes, and it falls where the matching changed little.  ``duals`` with any NaN or inf (e.g.
-    ``jnp.full(n, jnp.nan)`` on the first step of an episode) means a cold start.
+    ``jnp.full(n, jnp.nan)`` on the first step of an episode) means a cold start; ``None`` is the cold
+    solve of :func:`assignment_cost` itself (no warm start computed and selected away).
 
     Args:
       cost: ``[n, n]`` real array.
-      duals: ``[n]`` column potentials (float32), or NaN for a cold start.
+      duals: ``[n]`` column potentials (float32), NaN for a cold start, or None.
       unroll: as for :func:`linear_sum_assignment`.
 
     Returns:

@@ -210,13 +210,11 @@ def test_bad_unroll_raises():
 
 def _presolve_checks(cost: np.ndarray, tol: float, v_init=None) -> int:
     """The pre-loop phase's invariant (cold, or warm from ``v_init``); returns the number of rows it left free."""
-    from swarm_mjx.assign import _presolve, _sanitize, _warm_presolve
+    from swarm_mjx.assign import _presolve, _sanitize
 
     c = np.asarray(_sanitize(jnp.asarray(cost, jnp.float32)))
-    if v_init is None:
-        u, v, col4row, row4col = map(np.asarray, jax.jit(_presolve)(jnp.asarray(c)))
-    else:
-        u, v, col4row, row4col = map(np.asarray, jax.jit(_warm_presolve)(jnp.asarray(c), jnp.asarray(v_init)))
+    v_init = None if v_init is None else jnp.asarray(v_init)
+    u, v, col4row, row4col = map(np.asarray, jax.jit(_presolve)(jnp.asarray(c), v_init))
     n = c.shape[0]
     reduced = c.astype(np.float64) - u[:, None] - v[None, :]
     scale = tol * (np.abs(c).max() + 1.0)

@@ -25,19 +25,23 @@ def compose_arena(env: SwarmEnv, agent_rgba) -> mujoco.MjSpec:
     return spec
 
 
-def assignment_carry0(shape: tuple[int, ...]) -> dict[str, jax.Array]:
-    """The assignment warm start's carry on an episode's first step: no duals yet, so a cold solve.
-
-    (A flag rather than NaN duals: checkpoints refuse non-finite floats.)"""
+def assignment_carry0(config, shape: tuple[int, ...]) -> dict[str, jax.Array]:
+    """The assignment's carry on an episode's first step: with ``config.assignment_warm_start`` no duals
+    yet, so a cold solve (a flag rather than NaN duals: checkpoints refuse non-finite floats); else none."""
+    if not config.assignment_warm_start:
+        return {}
     return {"assign_duals": jnp.zeros(shape, jnp.float32), "assign_warm": jnp.zeros((), bool)}
 
 
-def assign_warm(cost: jax.Array, carry: dict, unroll: int) -> tuple[jax.Array, dict]:
-    """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]``, warm-started from
-    ``carry`` (``assignment_carry0``'s keys), and the carry for the next step."""
-    solve = assign.assignment_cost_warm
+def solve_assignment(cost: jax.Array, carry: dict, unroll: int) -> tuple[jax.Array, dict]:
+    """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]`` (one batched loop)
+    and the carry for the next step: warm-started where ``carry`` holds duals (``assignment_carry0``),
+    else cold (an empty carry stays empty)."""
+    solve = lambda c, v: assign.assignment_cost_warm(c, v, unroll)  # noqa: E731
     for _ in range(cost.ndim - 2):
-        solve = jax.vmap(solve, in_axes=(0, 0, None))
+        solve = jax.vmap(solve)
+    if not carry:
+        return solve(cost, None)[1], carry
     duals = jnp.where(carry["assign_warm"], carry["assign_duals"], jnp.nan)
-    _, assigned, duals = solve(cost, duals, unroll)
+    _, assigned, duals = solve(cost, duals)
     return assigned, {"assign_duals": duals, "assign_warm": jnp.ones((), bool)}

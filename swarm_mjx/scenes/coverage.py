@@ -7,9 +7,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from swarm_mjx import assign
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import AGENT_RGBA, assign_warm, assignment_carry0, compose_arena
+from swarm_mjx.scenes.common import AGENT_RGBA, assignment_carry0, compose_arena, solve_assignment
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,16 +48,11 @@ class Coverage(SwarmEnv):
         return snap.landmarks[None, :, :] - snap.pos[:, None, :]  # [N, L, 2]
 
     def _task_carry0(self):
-        if not self.config.assignment_warm_start:
-            return {}
-        return assignment_carry0((self.n_landmarks,))
+        return assignment_carry0(self.config, (self.n_landmarks,))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
-        if self.config.assignment_warm_start:
-            assigned, carry = assign_warm(dist, carry, self.config.assignment_unroll)
-        else:
-            _, assigned = assign.assignment_cost(dist, self.config.assignment_unroll)
+        assigned, carry = solve_assignment(dist, carry, self.config.assignment_unroll)
         success = jnp.all(assigned < self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}

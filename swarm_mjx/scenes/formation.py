@@ -15,9 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swarm_mjx import assign
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import assign_warm, assignment_carry0, compose_arena
+from swarm_mjx.scenes.common import assignment_carry0, compose_arena, solve_assignment
 
 INNER_RGBA = (0.25, 0.45, 0.9, 1.0)
 
@@ -94,20 +93,14 @@ class Formation(SwarmEnv):
     def assigned_distances(self, snap: Snapshot) -> jax.Array:
         """[N] each agent's distance to its target, agents ordered by their distance to the landmark."""
         # Both rings' solves in one batched loop (half the sequential trips of two solves).
-        solve = jax.vmap(lambda c: assign.assignment_cost(c, self.config.assignment_unroll)[1])
-        return solve(self.ring_costs(snap)).reshape(-1)
+        return solve_assignment(self.ring_costs(snap), {}, self.config.assignment_unroll)[0].reshape(-1)
 
     def _task_carry0(self):
-        if not self.config.assignment_warm_start:
-            return {}
-        return assignment_carry0((2, self.n_agents // 2))
+        return assignment_carry0(self.config, (2, self.n_agents // 2))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
-        if self.config.assignment_warm_start:
-            assigned, carry = assign_warm(self.ring_costs(cur), carry, self.config.assignment_unroll)
-            assigned = assigned.reshape(-1)
-        else:
-            assigned = self.assigned_distances(cur)
+        assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config.assignment_unroll)
+        assigned = assigned.reshape(-1)
         success = jnp.all(assigned < self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight
         terms = {"formation": jnp.full(self.n_agents, value)}

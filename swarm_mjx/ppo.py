@@ -13,6 +13,7 @@ Minibatches are drawn over (step, env) pairs, so each sample carries one environ
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any, NamedTuple
 
 import flax.linen as nn
@@ -49,6 +50,14 @@ class PPOConfig:
     reward_scale: float = 0.1
     """Rewards are multiplied by this for learning (logged rewards stay raw): returns of O(1) keep the
     value loss from swamping the shared trunk's clipped gradient."""
+    final_value_fraction: float = 0.125
+    """Per rollout step, the value of the episode's final observation is computed for at most this
+    fraction of the envs (the ones whose episode ended; a step where more ended computes all). 1.0: the
+    network runs on every env's final observation, a second forward per step."""
+
+    @property
+    def final_value_capacity(self) -> int:
+        return max(1, math.ceil(self.final_value_fraction * self.num_envs))
 
     @property
     def steps_per_update(self) -> int:
@@ -59,6 +68,8 @@ class PPOConfig:
         return max(1, self.total_steps // self.steps_per_update)
 
     def validate(self) -> None:
+        if not 0 < self.final_value_fraction <= 1:
+            raise ValueError(f"final_value_fraction must be in (0, 1], got {self.final_value_fraction}")
         if self.num_envs * self.num_steps % self.num_minibatches:
             raise ValueError(
                 f"num_envs * num_steps ({self.num_envs * self.num_steps}) must be divisible by "
@@ -153,7 +164,7 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
 
 
 class Trainer(NamedTuple):
-    """What ``make_train`` returns. All functions are pure; ``update`` is jitted."""
+    """What ``make_train`` returns. All functions are pure; ``init`` and ``update`` are jitted."""
 
     config: PPOConfig
     env: Any  # the batched, auto-resetting env
@@ -162,34 +173,71 @@ class Trainer(NamedTuple):
     init: Any  # key -> RunnerState
     update: Any  # RunnerState -> (RunnerState, metrics); ``updates_per_call`` updates
     updates_per_call: int
+    phases: Any  # Phases: one update's parts, each jitted on its own (for profiling)
 
 
-def rollout(runner: RunnerState, env, apply_fn, num_steps: int):
-    """Collect ``num_steps`` steps from every env with the current policy. Returns (runner, Transition)."""
+class Phases(NamedTuple):
+    """One update split into its parts, each its own jitted function: ``update`` is their composition."""
+
+    collect: Any  # runner -> (runner, Transition, states)
+    advantages: Any  # Transition -> Batch
+    learn: Any  # (runner, Batch) -> (runner, stats)
+
+
+def final_values(apply_fn, params, final_obs, done, capacity: int) -> jax.Array:
+    """Values ``[B, N]`` of ``final_obs`` where ``done`` [B] (anything elsewhere), at the cost of
+    ``capacity`` envs rather than B: the done envs are gathered into a batch of that size, evaluated and
+    scattered back. A step with more than ``capacity`` done envs evaluates all B instead, so the values of
+    done envs are always those of the network (up to float rounding between batch sizes)."""
+    num_envs = done.shape[0]
+
+    def value_of(obs):
+        return jax.vmap(lambda o: apply_fn(params, o))(obs)[1]
+
+    if capacity >= num_envs:
+        return value_of(final_obs)
+
+    def compact(_):
+        (idx,) = jnp.nonzero(done, size=capacity, fill_value=0)
+        values = value_of(jax.tree.map(lambda x: x[idx], final_obs))
+        # Padding slots repeat env 0: write the real ones last-wins by scattering them only where done.
+        keep = done[idx]
+        out = jnp.zeros((num_envs, values.shape[-1]), values.dtype)
+        return out.at[jnp.where(keep, idx, num_envs)].set(values, mode="drop")
+
+    return jax.lax.cond(done.sum() <= capacity, compact, lambda _: value_of(final_obs), None)
+
+
+def rollout(runner: RunnerState, env, apply_fn, num_steps: int, final_value_capacity: int | None = None):
+    """Collect ``num_steps`` steps from every env with the current policy. Returns (runner, Transition, states).
+
+    One network call per step on the B observations; ``next_value`` of step t is the value of step t+1's
+    observation (the same observation where the episode goes on) and, where step t ended an episode, the
+    value of its final observation, evaluated for the done envs only (``final_values``; ``None``: all B).
+    """
+    num_envs = runner.env_state.obs.self.shape[0]
+    capacity = num_envs if final_value_capacity is None else final_value_capacity
+
+    def policy(obs):
+        return jax.vmap(lambda o: apply_fn(runner.params, o))(obs)
 
     def one(carry, _):
         env_state, key = carry
         key, k_act = jax.random.split(key)
-        logits, value, aux = jax.vmap(lambda o: apply_fn(runner.params, o))(env_state.obs)
+        logits, value, aux = policy(env_state.obs)
         action = jax.random.categorical(k_act, logits).astype(jnp.int32)
         log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[..., None], axis=-1)[..., 0]
         nxt = env.step(env_state, action)
-        _, next_value, _ = jax.vmap(lambda o: apply_fn(runner.params, o))(nxt.info["final_obs"])
-        sparsity = attention_sparsity(aux["agent_attention"], aux["agent_mask"])
-        tr = Transition(
-            env_state.obs,
-            action,
-            log_prob,
-            value,
-            next_value,
-            nxt.reward,
-            nxt.terminated,
-            nxt.terminated | nxt.truncated,
-            sparsity,
-        )
+        done = nxt.terminated | nxt.truncated
+        final_value = final_values(apply_fn, runner.params, nxt.info["final_obs"], done, capacity)
+        sparsity = attention_sparsity(aux["agent_attention"], aux["agent_mask"]) if "agent_attention" in aux else 0.0
+        tr = Transition(env_state.obs, action, log_prob, value, final_value, nxt.reward, nxt.terminated, done, sparsity)
         return (nxt, key), (tr, nxt)
 
     (env_state, key), (traj, states) = jax.lax.scan(one, (runner.env_state, runner.key), None, num_steps)
+    _, last_value, _ = policy(env_state.obs)
+    following = jnp.concatenate([traj.value[1:], last_value[None]])
+    traj = traj._replace(next_value=jnp.where(traj.done[..., None], traj.next_value, following))
     return runner._replace(env_state=env_state, key=key), traj, states
 
 
@@ -248,8 +296,10 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
         params = network.init(k_net, one_obs)
         return RunnerState(params, optimizer.init(params), env_state, key, jnp.zeros((), jnp.int32))
 
-    def one_update(runner: RunnerState, _):
-        runner, traj, states = rollout(runner, benv, apply_fn, config.num_steps)
+    def collect(runner: RunnerState):
+        return rollout(runner, benv, apply_fn, config.num_steps, config.final_value_capacity)
+
+    def advantages(traj: Transition) -> Batch:
         adv, target = compute_gae(
             traj.reward * config.reward_scale,
             traj.value,
@@ -260,7 +310,7 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
             config.gae_lambda,
         )
         flat = lambda x: x.reshape(-1, *x.shape[2:])  # noqa: E731  [T, B, ...] -> [T*B, ...]
-        batch = Batch(
+        return Batch(
             jax.tree.map(flat, traj.obs),
             flat(traj.action),
             flat(traj.log_prob),
@@ -269,6 +319,7 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
             flat(target),
         )
 
+    def learn(runner: RunnerState, batch: Batch):
         def epoch(carry, key):
             params, opt_state = carry
             params, opt_state, stats = update_epoch(params, opt_state, key, batch, apply_fn, optimizer, config)
@@ -278,18 +329,23 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
         (params, opt_state), stats = jax.lax.scan(
             epoch, (runner.params, runner.opt_state), jax.random.split(sub, config.update_epochs)
         )
+        return RunnerState(params, opt_state, runner.env_state, key, runner.update + 1), stats
+
+    def one_update(runner: RunnerState, _):
+        runner, traj, states = collect(runner)
+        runner, stats = learn(runner, advantages(traj))
         metrics = {
             **jax.tree.map(jnp.mean, stats),
             **episode_metrics(traj.done, states.info, states.metrics),
             # Team 0's side: soccer's rewards are zero-sum, so a mean over both teams is always 0.
             "reward_per_step": traj.reward[..., first_team].mean(),
             "attention_sparsity": traj.sparsity.mean(),
-            "skipped_updates": opt_state.notfinite_count.astype(jnp.float32),
+            "skipped_updates": runner.opt_state.notfinite_count.astype(jnp.float32),
         }
-        runner = RunnerState(params, opt_state, runner.env_state, key, runner.update + 1)
         return runner, metrics
 
     def update(runner: RunnerState):
         return jax.lax.scan(one_update, runner, None, updates_per_call)
 
-    return Trainer(config, benv, network, optimizer, jax.jit(init), jax.jit(update), updates_per_call)
+    phases = Phases(jax.jit(collect), jax.jit(advantages), jax.jit(learn))
+    return Trainer(config, benv, network, optimizer, jax.jit(init), jax.jit(update), updates_per_call, phases)

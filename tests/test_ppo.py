@@ -136,3 +136,29 @@ def test_learning_floor_coverage_3():
     # Rewards are negative distances: the trained policy should cut the random one's by at least 25%
     # (seen: -0.41 against -0.76 after these 80 updates).
     assert trained > 0.75 * random_rps, (trained, random_rps)
+
+
+@pytest.mark.parametrize("capacity", [1, 3, 8], ids=["fallback", "compact", "all"])
+def test_rollout_next_value_is_the_value_of_the_final_observation(capacity):
+    """One forward per step: ``next_value`` is V(final_obs) at every step, whether it comes from the next
+    step's forward (episode goes on), the compacted evaluation of the done envs, or the full fallback."""
+    env = swarm_mjx.make("coverage", n_agents=3, episode_length=3)  # episodes end inside the rollout
+    cfg = ppo.PPOConfig(num_envs=8, num_steps=7, num_minibatches=2, total_steps=8 * 7)
+    net = make_network("sparse", hidden=32)
+    tr = ppo.make_train(cfg, env, net)
+    runner = tr.init(jax.random.PRNGKey(0))
+    # Stagger the episodes so that only some envs end at a step: 3 of 8 envs one step ahead.
+    ahead = jnp.arange(cfg.num_envs) < 3
+    runner = runner._replace(
+        env_state=runner.env_state.replace(
+            info={**runner.env_state.info, "step": runner.env_state.info["step"] + ahead.astype(jnp.int32)}
+        )
+    )
+    _, traj, states = jax.jit(lambda r: ppo.rollout(r, tr.env, net.apply, cfg.num_steps, capacity))(runner)
+    done = np.asarray(traj.done)
+    assert done.any() and not done.all(axis=1).all()  # some steps end some episodes
+    if capacity == 3:  # both branches: steps where 3 envs end (compacted) and where 5 do (all evaluated)
+        assert set(done.sum(1)) == {0, 3, 5}
+    final_obs = states.info["final_obs"]
+    expected = jax.jit(jax.vmap(jax.vmap(lambda o: net.apply(runner.params, o)[1])))(final_obs)
+    np.testing.assert_allclose(traj.next_value, expected, rtol=1e-5, atol=1e-6)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -71,10 +72,15 @@ class ScalarMLP(nn.Module):
         b2 = self.param("b2", nn.initializers.zeros, (1,))
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
-        out = nn.relu(x @ w1 + b1) @ w2 + b2
+        # d is 1 or 2 here: the hidden layer as broadcast multiply-adds and the output as a sum over it,
+        # which XLA fuses into one reduction that never writes the [..., hidden] activations to memory
+        # (a dot would materialise them).
+        pre = b1 + sum(x[..., i, None] * w1[i] for i in range(d))
+        out = jnp.sum(nn.relu(pre) * w2[:, 0], axis=-1, keepdims=True) + b2
         if self.skip:
             raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
-            out = out + x @ nn.softplus(raw)[:, None]
+            slope = nn.softplus(raw)
+            out = out + sum(x[..., i, None] * slope[i] for i in range(d))
         return out[..., 0]
 
 
@@ -91,12 +97,16 @@ class AdaptiveSparsemax(nn.Module):
     hidden: Sequence[int] = (16, 16, 64)
     gamma_init: float = 1.0
     strict: bool = True
+    remat: bool = True
+    """Recompute the MLPs' hidden layers in the backward pass instead of storing them: R*H*N^2*64
+    activations per hop that would otherwise go to memory and back. Same values and gradients."""
 
     def setup(self) -> None:
         h1, h2, h_psi = self.hidden
-        self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict)
-        self.phi2 = ScalarMLP(h2)
-        self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict)
+        mlp = nn.remat(ScalarMLP) if self.remat else ScalarMLP
+        self.phi1 = mlp(h1, positive=True, skip=self.strict)
+        self.phi2 = mlp(h2)
+        self.psi = mlp(h_psi, positive=True, skip=self.strict)
         init = nn.initializers.constant(_softplus_inverse(self.gamma_init))
         self.gamma_raw = self.param("gamma_raw", init, ())
 
@@ -129,11 +139,23 @@ class MultiHeadAttention(nn.Module):
     ``w_ij = sigma(q_i . k_j / sqrt(d_head))`` per head over the allowed ``j``; the output is the
     concatenation over heads of ``sum_j w_ij v_j`` (no output projection, as in the paper), of width
     ``qkv_dim``. Q, K and V are bias-free linear maps of width ``qkv_dim`` split into ``num_heads``.
+
+    ``fold=True`` computes the same function without projecting every key: ``q_h . (W_k,h^T x_j) =
+    (W_k,h q_h) . x_j`` and ``sum_j w_hj W_v,h^T x_j = W_v,h^T (sum_j w_hj x_j)``. That is cheaper when
+    there are few queries per key set (the agent-to-entity attention: one query, M keys), and equal up to
+    float rounding; the parameters are the same either way.
+
+    ``dtype`` is the activations' dtype (e.g. bfloat16; parameters stay float32); logits are normalised in
+    float32 whatever it is.
     """
 
     attention: str = "sparse"
     qkv_dim: int = 128
     num_heads: int = 4
+    fold: bool = False
+    dtype: Any = None
+    remat: bool = True
+    """For ``attention="sparse"``: recompute the normaliser's hidden layers in the backward pass."""
 
     @nn.compact
     def __call__(
@@ -155,18 +177,33 @@ class MultiHeadAttention(nn.Module):
             raise ValueError(f"qkv_dim {self.qkv_dim} is not divisible by num_heads {self.num_heads}")
         head_dim = self.qkv_dim // self.num_heads
 
-        def project(x: jax.Array, name: str) -> jax.Array:
-            y = nn.Dense(self.qkv_dim, use_bias=False, name=name)(x)
+        def heads(y: jax.Array) -> jax.Array:
             return y.reshape(*y.shape[:-1], self.num_heads, head_dim)  # [..., N, H, dh]
 
-        q, k, v = project(queries, "query"), project(keys, "key"), project(keys, "value")
-        logits = jnp.einsum("...qhd,...khd->...hqk", q, k) / math.sqrt(head_dim)
+        def dense(name: str) -> nn.Dense:
+            return nn.Dense(self.qkv_dim, use_bias=False, dtype=self.dtype, name=name)
+
+        q = heads(dense("query")(queries))
+        if self.fold:
+            keys = jnp.asarray(keys, self.dtype) if self.dtype is not None else keys
+            w_k = heads(_Kernel(self.qkv_dim, name="key")(keys.shape[-1])).astype(keys.dtype)  # [Dk, H, dh]
+            w_v = heads(_Kernel(self.qkv_dim, name="value")(keys.shape[-1])).astype(keys.dtype)
+            q_keyspace = jnp.einsum("...qhd,ehd->...qhe", q.astype(keys.dtype), w_k)
+            logits = jnp.einsum("...qhe,...ke->...hqk", q_keyspace, keys)
+        else:
+            k, v = heads(dense("key")(keys)), heads(dense("value")(keys))
+            logits = jnp.einsum("...qhd,...khd->...hqk", q, k)
+        logits = logits.astype(jnp.float32) / math.sqrt(head_dim)
         if mask is None:
             mask = jnp.ones(logits.shape, bool)
         else:  # the same mask for every head
             mask = jnp.broadcast_to(jnp.expand_dims(jnp.asarray(mask, bool), -3), logits.shape)
         weights = self._normalise(logits, mask)
-        out = jnp.einsum("...hqk,...khd->...qhd", weights, v)
+        if self.fold:
+            pooled = jnp.einsum("...hqk,...ke->...qhe", weights.astype(keys.dtype), keys)
+            out = jnp.einsum("...qhe,ehd->...qhd", pooled, w_v)
+        else:
+            out = jnp.einsum("...hqk,...khd->...qhd", weights.astype(v.dtype), v)
         return out.reshape(*out.shape[:-2], self.qkv_dim), weights
 
     def _normalise(self, logits: jax.Array, mask: jax.Array) -> jax.Array:
@@ -174,7 +211,17 @@ class MultiHeadAttention(nn.Module):
             return masked_softmax(logits, mask)
         if self.attention == "sparsemax":
             return sparsemax(logits, mask)
-        return AdaptiveSparsemax(name="normaliser")(logits, mask)
+        return AdaptiveSparsemax(remat=self.remat, name="normaliser")(logits, mask)
+
+
+class _Kernel(nn.Module):
+    """The kernel of a bias-free ``nn.Dense(features)``, same name, shape and initialiser, not applied."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, d_in: int) -> jax.Array:
+        return self.param("kernel", nn.initializers.lecun_normal(), (d_in, self.features))
 
 
 def relation_masks(adjacency: jax.Array, team: jax.Array, num_relations: int) -> jax.Array:
@@ -203,6 +250,8 @@ class RelationalAttention(nn.Module):
     num_relations: int = 1
     qkv_dim: int = 128
     num_heads: int = 4
+    dtype: Any = None
+    remat: bool = True
 
     @nn.compact
     def __call__(self, h: jax.Array, adjacency: jax.Array, team: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -211,7 +260,9 @@ class RelationalAttention(nn.Module):
         masks = relation_masks(adjacency, team, self.num_relations)
         outs, weights = [], []
         for r in range(self.num_relations):
-            att = MultiHeadAttention(self.attention, self.qkv_dim, self.num_heads, name=f"relation_{r}")
+            att = MultiHeadAttention(
+                self.attention, self.qkv_dim, self.num_heads, dtype=self.dtype, remat=self.remat, name=f"relation_{r}"
+            )
             out, w = att(h, h, masks[r])
             outs.append(out)
             weights.append(w)

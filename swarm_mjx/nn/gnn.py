@@ -43,13 +43,14 @@ class MLP(nn.Module):
     features: Sequence[int]
     head: bool = False
     out_scale: float = 1.0
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         for i, width in enumerate(self.features):
             last = i == len(self.features) - 1
             scale = self.out_scale if (last and self.head) else _RELU_GAIN
-            x = nn.Dense(width, kernel_init=nn.initializers.orthogonal(scale))(x)
+            x = nn.Dense(width, kernel_init=nn.initializers.orthogonal(scale), dtype=self.dtype)(x)
             if not (last and self.head):
                 x = nn.relu(x)
         return x
@@ -67,6 +68,12 @@ class SwarmGNN(nn.Module):
       qkv_dim: total width of queries, keys and values (split over heads).
       num_heads: heads per attention module.
       num_hops: rounds of message passing L.
+      fold_entity_attention: compute the agent-to-entity attention without projecting each of the N x M
+        entity encodings to keys and values (``MultiHeadAttention.fold``): the same function, about a
+        third of the forward FLOPs at coverage-30.
+      remat: recompute the adaptive normaliser's hidden layers in the backward pass (same gradients).
+      dtype: activations' dtype, e.g. ``jnp.bfloat16`` (parameters stay float32; attention logits, the
+        normalisers, the policy logits and values are float32). None: float32 throughout.
     """
 
     attention: str = "sparse"
@@ -76,6 +83,9 @@ class SwarmGNN(nn.Module):
     qkv_dim: int = 128
     num_heads: int = 4
     num_hops: int = 2
+    fold_entity_attention: bool = True
+    remat: bool = True
+    dtype: Any = None
 
     @property
     def num_relations(self) -> int:
@@ -111,25 +121,42 @@ class SwarmGNN(nn.Module):
             entity_mask = jnp.ones(entities.shape[:2], bool)
 
         width = (self.hidden, self.hidden)
-        u = MLP(width, name="agent_encoder")(x_self)  # [N, D]
-        ent = MLP(width, name="entity_encoder")(entities)  # [N, M, D]
-        ent_att = MultiHeadAttention(self.attention, self.qkv_dim, self.num_heads, name="entity_attention")
+        dt = self.dtype
+        u = MLP(width, dtype=dt, name="agent_encoder")(x_self)  # [N, D]
+        ent = MLP(width, dtype=dt, name="entity_encoder")(entities)  # [N, M, D]
+        ent_att = MultiHeadAttention(
+            self.attention,
+            self.qkv_dim,
+            self.num_heads,
+            fold=self.fold_entity_attention,
+            dtype=dt,
+            remat=self.remat,
+            name="entity_attention",
+        )
         e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
-        h = MLP(width, name="f_mp")(jnp.concatenate([u, e[:, 0]], axis=-1))
+        h = MLP(width, dtype=dt, name="f_mp")(jnp.concatenate([u, e[:, 0]], axis=-1))
 
         # One attention module and one update MLP, called every hop: parameters are shared across hops.
         message = RelationalAttention(
-            self.attention, self.num_relations, self.qkv_dim, self.num_heads, name="message_attention"
+            self.attention,
+            self.num_relations,
+            self.qkv_dim,
+            self.num_heads,
+            dtype=dt,
+            remat=self.remat,
+            name="message_attention",
         )
-        update = MLP(width, name="f_mp2")
+        update = MLP(width, dtype=dt, name="f_mp2")
         hop_weights = []
         for _ in range(self.num_hops):
             m, w = message(h, adjacency, team)
             h = update(jnp.concatenate([h, m], axis=-1))
             hop_weights.append(w)
 
-        logits = MLP((self.hidden, self.num_actions), head=True, out_scale=0.01, name="policy")(h)
-        value = MLP((self.hidden, 1), head=True, out_scale=1.0, name="value")(h)[..., 0]
+        policy = MLP((self.hidden, self.num_actions), head=True, out_scale=0.01, dtype=dt, name="policy")
+        logits = policy(h).astype(jnp.float32)
+        value = MLP((self.hidden, 1), head=True, out_scale=1.0, dtype=dt, name="value")(h)[..., 0]
+        value = value.astype(jnp.float32)
         agent_attention = jnp.stack(hop_weights)  # [L, R, H, N, N]
         aux = {
             "agent_attention": agent_attention,

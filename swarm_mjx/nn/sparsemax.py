@@ -36,17 +36,31 @@ def _prepare(x: jax.Array, mask: jax.Array | None, axis: int) -> tuple[jax.Array
     return jnp.moveaxis(x, axis, -1), jnp.moveaxis(mask, axis, -1)
 
 
+# Rows up to this length find the threshold by pairwise comparison instead of a sort: d^2 elementwise work
+# that fuses into one reduction, where a sort is a separate kernel with its own memory round trip.
+PAIRWISE_MAX_D = 64
+
+
 def _sparsemax_forward(x: jax.Array, mask: jax.Array) -> jax.Array:
     """Sparsemax over the last axis, restricted to ``mask``. Shapes ``[..., d]`` -> ``[..., d]``."""
-    d = x.shape[-1]
     fill = _fill_value(x.dtype)
-    n_allowed = jnp.sum(mask, axis=-1, keepdims=True)
     # Shift by the allowed maximum (sparsemax is translation invariant): keeps float32 exact for large
     # logits such as [1e9, 1e9 + 1], and makes every allowed value <= 0.
     x_max = jnp.max(jnp.where(mask, x, fill), axis=-1, keepdims=True)
     z = jnp.where(mask, x - jax.lax.stop_gradient(x_max), fill)
+    if x.shape[-1] <= PAIRWISE_MAX_D:
+        tau = _threshold_pairwise(z, mask)
+    else:
+        tau = _threshold_sorted(z, mask)
+    return jnp.where(mask, jnp.maximum(z - tau, 0), 0).astype(x.dtype)
+
+
+def _threshold_sorted(z: jax.Array, mask: jax.Array) -> jax.Array:
+    """The threshold ``tau [..., 1]`` from the sorted shifted logits ``z`` (masked entries hold the fill)."""
+    d = z.shape[-1]
+    n_allowed = jnp.sum(mask, axis=-1, keepdims=True)
     z_sorted = -jnp.sort(-z, axis=-1)  # descending; masked entries (fill) sort last
-    k = jnp.arange(1, d + 1, dtype=x.dtype)
+    k = jnp.arange(1, d + 1, dtype=z.dtype)
     # Positions past the allowed count hold fill values: zero them so the cumulative sum stays finite.
     in_allowed = k <= n_allowed
     z_sorted = jnp.where(in_allowed, z_sorted, 0)
@@ -56,8 +70,23 @@ def _sparsemax_forward(x: jax.Array, mask: jax.Array) -> jax.Array:
     in_support = (1 + k * z_sorted > cumsum) & in_allowed
     support_size = jnp.sum(in_support, axis=-1, keepdims=True)
     safe_size = jnp.maximum(support_size, 1)  # an all-masked row has an empty support
-    tau = (jnp.take_along_axis(cumsum, safe_size - 1, axis=-1) - 1) / safe_size.astype(x.dtype)
-    return jnp.where(mask, jnp.maximum(z - tau, 0), 0).astype(x.dtype)
+    return (jnp.take_along_axis(cumsum, safe_size - 1, axis=-1) - 1) / safe_size.astype(z.dtype)
+
+
+def _threshold_pairwise(z: jax.Array, mask: jax.Array) -> jax.Array:
+    """The same threshold without a sort: entry i's rank and prefix sum from comparisons with every j.
+
+    ``k_i = #{j allowed: z_j >= z_i}`` and ``S_i = sum of those z_j`` are the sorted position and cumulative
+    sum of i's tie group's last member; ``1 + k z - S`` is constant over a tie group, so ``1 + k_i z_i > S_i``
+    selects exactly the sorted support. Then ``tau = (sum_support z - 1) / |support|``.
+    """
+    zi, zj = z[..., :, None], jnp.where(mask, z, 0)[..., None, :]
+    above = (zj >= zi) & mask[..., None, :]  # [..., i, j]
+    k = jnp.sum(above, axis=-1).astype(z.dtype)
+    s = jnp.sum(jnp.where(above, zj, 0), axis=-1)
+    in_support = (1 + k * z > s) & mask
+    size = jnp.maximum(jnp.sum(in_support, axis=-1, keepdims=True), 1).astype(z.dtype)
+    return (jnp.sum(jnp.where(in_support, z, 0), axis=-1, keepdims=True) - 1) / size
 
 
 @jax.custom_jvp

@@ -1,81 +1,222 @@
-"""PPO training throughput (rollout and update together) per scene and attention type, one process.
+"""PPO training throughput per scene, attention and speed setting, with FLOP counts and a phase split.
 
-    python bench/train_throughput.py                               # coverage-30 and soccer-20, sparse and dense
-    python bench/train_throughput.py --scenes coverage --attentions sparse --num-envs 512
+    python bench/train_throughput.py                                      # the default grid (long on a CPU)
+    python bench/train_throughput.py --scenes coverage --attentions sparse --num-envs 1024 --settings main fast
 
-Times ``--updates`` jitted updates after a compiling warm-up call; prints a table, writes JSON.
+Per row: env steps/s of whole jitted updates (after a compiling warm-up call); FLOP per env step from
+XLA's cost analysis of an un-looped forward (one env) and of the PPO loss's gradient over one minibatch
+(XLA counts a loop body once, so the looped update's own figure would be wrong); the achieved TFLOP/s;
+and one update split into rollout, GAE and epochs, each timed as its own jitted function
+(``ppo.Phases``). Beside the GNN rows, in the same process, the floor of what this PPO loop costs: the
+same loop with an IPPO-style MLP policy (separate 64-64 tanh actor and critic over a flat observation,
+as JaxMARL's baselines train ``MPE_simple_spread_v3``). Prints a table and writes JSON after every row.
+
+Speed settings (``--settings``), the network and PPO options each names (``SETTINGS``):
+  main:   the code as it was before the speed work (unfolded entity attention, sorted sparsemax, no
+          remat, a second forward per rollout step for the final observations);
+  fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations;
+  one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import json
 import time
 from datetime import date
 from pathlib import Path
 
+import flax.linen as nn
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 import swarm_mjx
 from swarm_mjx import ppo
 from swarm_mjx.nn import make_network
 
+_SPARSEMAX = importlib.import_module("swarm_mjx.nn.sparsemax")  # the module (the package exports the function)
 
-def measure(scene: str, attention: str, num_envs: int, num_steps: int, updates: int, minibatches: int) -> dict:
-    env = swarm_mjx.make(scene)
+_MAIN = {"fold_entity_attention": False, "remat": False, "sort": True, "final_value_fraction": 1.0}
+_FAST = {"fold_entity_attention": True, "remat": True, "sort": False, "final_value_fraction": 0.125}
+SETTINGS: dict[str, dict] = {
+    "main": _MAIN,
+    "fast": _FAST,
+    "fast-bf16": {**_FAST, "dtype": "bfloat16"},
+    "+fold": {**_MAIN, "fold_entity_attention": True},
+    "+pairwise": {**_MAIN, "sort": False},
+    "+remat": {**_MAIN, "remat": True},
+    "+one-forward": {**_MAIN, "final_value_fraction": 0.125},
+    "fast-noremat": {**_FAST, "remat": False},
+}
+SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
+
+
+class MLPPolicy(nn.Module):
+    """IPPO's MLP actor and critic (64-64 tanh each) over a flat per-agent observation: own state, entities
+    and the other agents' relative positions (JaxMARL's simple_spread observation, without comms)."""
+
+    num_actions: int = 5
+
+    @nn.compact
+    def __call__(self, obs):
+        n = obs.self.shape[0]
+        rel = obs.self[None, :, :2] - obs.self[:, None, :2]  # [N, N, 2]
+        others = rel[~np.eye(n, dtype=bool)].reshape(n, (n - 1) * 2)
+        x = jnp.concatenate([obs.self, obs.entities.reshape(n, -1), others], axis=-1)
+
+        def tower(out: int, name: str) -> jax.Array:
+            h = x
+            for i in range(2):
+                h = jnp.tanh(nn.Dense(64, kernel_init=nn.initializers.orthogonal(2**0.5), name=f"{name}_{i}")(h))
+            return nn.Dense(out, kernel_init=nn.initializers.orthogonal(0.01 if out > 1 else 1.0), name=name)(h)
+
+        return tower(self.num_actions, "actor"), tower(1, "critic")[..., 0], {}
+
+
+@contextlib.contextmanager
+def sparsemax_sorted(sort: bool):
+    """Trace sparsemax with the sort-based threshold (the old path) instead of the pairwise one."""
+    old = _SPARSEMAX.PAIRWISE_MAX_D
+    _SPARSEMAX.PAIRWISE_MAX_D = 0 if sort else old
+    try:
+        yield
+    finally:
+        _SPARSEMAX.PAIRWISE_MAX_D = old
+
+
+def _flops(fn, *args) -> float:
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return float(cost.get("flops", float("nan")))
+
+
+def _timed(fn, *args, repeat: int = 1):
+    out = jax.block_until_ready(fn(*args))  # compile and warm
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        out = jax.block_until_ready(fn(*args))
+    return out, (time.perf_counter() - t0) / repeat
+
+
+def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> dict:
+    opts = dict(SETTINGS[setting])
+    sort = opts.pop("sort", False)
+    fraction = opts.pop("final_value_fraction")
+    if "dtype" in opts:
+        opts["dtype"] = jnp.dtype(opts["dtype"])
+    env = swarm_mjx.make(scene, n_agents=SCENE_AGENTS[scene])
     cfg = ppo.PPOConfig(
-        num_envs=num_envs, num_steps=num_steps, num_minibatches=minibatches, total_steps=num_envs * num_steps * updates
+        num_envs=num_envs,
+        num_steps=args.num_steps,
+        num_minibatches=args.num_minibatches,
+        update_epochs=args.update_epochs,
+        total_steps=num_envs * args.num_steps * args.updates,
+        final_value_fraction=fraction,
     )
-    net = make_network(attention, multi_relational=scene == "soccer")
-    tr = ppo.make_train(cfg, env, net, updates_per_call=updates)
-    t0 = time.perf_counter()
-    state = jax.block_until_ready(tr.init(jax.random.PRNGKey(0)))
-    state, _ = jax.block_until_ready(tr.update(state))
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, m = jax.block_until_ready(tr.update(state))
-    dt = time.perf_counter() - t0
-    steps = cfg.steps_per_update * updates
+    if attention == "mlp":
+        net = MLPPolicy()
+    else:
+        net = make_network(attention, multi_relational=scene == "soccer", **opts)
+    with sparsemax_sorted(sort):
+        tr = ppo.make_train(cfg, env, net, updates_per_call=args.updates)
+        t0 = time.perf_counter()
+        state = jax.block_until_ready(tr.init(jax.random.PRNGKey(0)))
+        state, _ = jax.block_until_ready(tr.update(state))
+        compile_s = time.perf_counter() - t0
+        state, dt = _timed(lambda s: tr.update(s)[0], state)
+        _, m = tr.update(state)
+
+        # FLOPs of one un-looped forward (one env) and of the loss gradient over one minibatch.
+        one_obs = jax.tree.map(lambda x: x[0], state.env_state.obs)
+        fwd = _flops(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)
+        (runner, traj, _), t_collect = _timed(tr.phases.collect, state)
+        batch, t_gae = _timed(tr.phases.advantages, traj)
+        t_learn = _timed(tr.phases.learn, runner, batch)[1] if args.phases else float("nan")
+        mb = cfg.steps_per_update // cfg.num_minibatches
+        minibatch = jax.tree.map(lambda x: x[:mb], batch)
+        grad = _flops(
+            lambda p, b: jax.grad(lambda q: ppo.ppo_loss(q, net.apply, b, cfg)[0])(p), state.params, minibatch
+        )
+    steps = cfg.steps_per_update * args.updates
+    rollout_forwards = 1 + (cfg.final_value_capacity / num_envs if fraction < 1 else 1.0)
+    flop_per_step = rollout_forwards * fwd + cfg.update_epochs * grad / mb
+    sps = steps / dt
     return {
         "scene": scene,
         "attention": attention,
+        "setting": setting,
+        "options": SETTINGS[setting],
         "n_agents": env.n_agents,
         "num_envs": num_envs,
-        "num_steps": num_steps,
-        "updates": updates,
-        "env_steps_per_s": steps / dt,
-        "agent_steps_per_s": steps * env.n_agents / dt,
+        "num_steps": cfg.num_steps,
+        "num_minibatches": cfg.num_minibatches,
+        "update_epochs": cfg.update_epochs,
+        "env_steps_per_s": sps,
+        "seconds_per_update": dt / args.updates,
         "compile_and_first_call_s": compile_s,
-        "seconds_per_update": dt / updates,
-        "finite": bool(jax.numpy.isfinite(m["loss/value"]).all()),
+        "forward_mflop_per_env": fwd / 1e6,
+        "loss_grad_mflop_per_sample": grad / mb / 1e6,
+        "gflop_per_env_step": flop_per_step / 1e9,
+        "achieved_tflop_s": flop_per_step * sps / 1e12,
+        "phase_s": {"rollout": t_collect, "gae": t_gae, "epochs": t_learn},
+        "finite": bool(jnp.isfinite(m["loss/value"]).all()),
     }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", nargs="+", default=["coverage", "soccer"])
-    p.add_argument("--attentions", nargs="+", default=["sparse", "dense"])
-    p.add_argument("--num-envs", type=int, default=2048)
+    p.add_argument("--scenes", nargs="+", default=["coverage", "formation", "soccer"], choices=list(SCENE_AGENTS))
+    p.add_argument("--attentions", nargs="+", default=["sparse", "dense", "sparsemax"], help="'mlp': the peer")
+    p.add_argument("--settings", nargs="+", default=["main", "fast", "fast-bf16"], choices=list(SETTINGS))
+    p.add_argument("--num-envs", nargs="+", type=int, default=[1024, 4096])
     p.add_argument("--num-steps", type=int, default=32)
     p.add_argument("--num-minibatches", type=int, default=32)
-    p.add_argument("--updates", type=int, default=2)
+    p.add_argument("--update-epochs", type=int, default=4)
+    p.add_argument("--updates", type=int, default=1, help="updates per timed jitted call")
+    p.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True, help="the MLP-policy rows")
+    p.add_argument(
+        "--phases", action=argparse.BooleanOptionalAction, default=True, help="time the epochs on their own too"
+    )
     p.add_argument("--out", type=Path, default=Path("bench/results/train_throughput.json"))
     args = p.parse_args()
-    meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
+    for a in args.attentions:
+        if a not in ("sparse", "dense", "sparsemax", "mlp"):
+            p.error(f"--attentions: {a!r} is not one of sparse, dense, sparsemax, mlp (the peer)")
+    meta = {
+        "date": date.today().isoformat(),
+        "device": jax.devices()[0].device_kind,
+        "jax": jax.__version__,
+        "argv": vars(args) | {"out": str(args.out)},
+    }
     print(meta, flush=True)
+    grid = [(s, a, st, b) for b in args.num_envs for s in args.scenes for a in args.attentions for st in args.settings]
+    if args.peer:
+        grid += [("coverage", "mlp", "fast", b) for b in args.num_envs]
     rows = []
-    for scene in args.scenes:
-        for att in args.attentions:
-            r = measure(scene, att, args.num_envs, args.num_steps, args.updates, args.num_minibatches)
-            rows.append(r)
+    print(
+        f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'env st/s':>9s} {'GFLOP/st':>8s} "
+        f"{'TFLOP/s':>7s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"
+    )
+    for scene, att, setting, b in grid:
+        try:
+            r = measure(scene, att, setting, b, args)
+        except Exception as e:  # noqa: BLE001 -- one failing row (e.g. out of memory) must not lose the rest
+            r = {"scene": scene, "attention": att, "setting": setting, "num_envs": b, "error": repr(e)[:500]}
+            print(f"{scene:9s} {att:9s} {setting:13s} {b:5d} ERROR {r['error'][:200]}", flush=True)
+        else:
+            ph = r["phase_s"]
             print(
-                f"{scene:9s} {att:9s} B={r['num_envs']} T={r['num_steps']}: {r['env_steps_per_s'] / 1e3:8.1f}k env "
-                f"steps/s, {r['agent_steps_per_s'] / 1e6:6.2f}M agent steps/s, {r['seconds_per_update']:.2f} s/update "
-                f"(compile+first {r['compile_and_first_call_s']:.0f}s)",
+                f"{scene:9s} {att:9s} {setting:13s} {b:5d} {r['env_steps_per_s'] / 1e3:8.1f}k "
+                f"{r['gflop_per_env_step']:8.3f} {r['achieved_tflop_s']:7.1f} {ph['rollout']:7.3f} {ph['gae']:6.3f} "
+                f"{ph['epochs']:7.3f} {r['compile_and_first_call_s']:6.0f}s",
                 flush=True,
             )
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        rows.append(r)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
     print(f"wrote {args.out}")
 
 

@@ -355,3 +355,71 @@ def test_attention_sparsity_counts_exact_zeros() -> None:
     weights = jnp.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
     mask = jnp.array([[True, True, True], [True, True, False]])
     np.testing.assert_allclose(attention_sparsity(weights, mask), 2 / 5)
+
+
+# ---------------------------------------------------------------- the speed levers: same function
+
+
+def test_pairwise_threshold_matches_the_sorted_one() -> None:
+    """The sort-free threshold (rows up to PAIRWISE_MAX_D) against the sorted one, with ties and masks."""
+    from swarm_mjx.nn.sparsemax import _threshold_pairwise, _threshold_sorted
+
+    rng = np.random.default_rng(50)
+    x = rng.standard_normal((400, 30)).round(1)  # one decimal: many ties
+    x[:50] = 0.0  # whole rows tied
+    mask = rng.random((400, 30)) < 0.7
+    mask[50:60] = False  # fully masked rows
+    mask[60:70, 1:] = False  # one allowed entry
+    z = np.where(mask, x - np.where(mask, x, -np.inf).max(-1, keepdims=True), np.finfo(np.float32).min)
+    z, mask = jnp.asarray(z, jnp.float32), jnp.asarray(mask)
+    np.testing.assert_allclose(_threshold_pairwise(z, mask), _threshold_sorted(z, mask), atol=1e-6)
+
+
+def _fast_and_reference(attention: str, multi_relational: bool, **fast):
+    kw = dict(multi_relational=multi_relational, hidden=32, qkv_dim=32)
+    return make_network(attention, **kw, **fast), make_network(
+        attention, **kw, fold_entity_attention=False, remat=False
+    )
+
+
+@pytest.mark.parametrize("attention", ["sparse", "dense"])
+def test_folded_entity_attention_and_remat_compute_the_same_network(attention: str) -> None:
+    """Folding the entity K/V projections and rematerialising the normaliser change neither the parameters
+    (same names, shapes and initial values) nor, beyond float rounding, the outputs and gradients."""
+    fast, ref = _fast_and_reference(attention, False)
+    obs = stack_obs([random_obs(60 + i, 6, 9) for i in range(3)])
+    one = jax.tree.map(lambda x: x[0], obs)
+    p_fast, p_ref = fast.init(jax.random.key(61), one), ref.init(jax.random.key(61), one)
+    assert jax.tree.structure(p_fast) == jax.tree.structure(p_ref)
+    for a, b in zip(jax.tree.leaves(p_fast), jax.tree.leaves(p_ref), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+    def loss_and_grad(net):
+        def loss(p):
+            logits, value, _ = jax.vmap(net.apply, in_axes=(None, 0))(p, obs)
+            return jnp.mean(jax.nn.log_softmax(logits)[..., 0]) + jnp.mean(value**2), (logits, value)
+
+        return jax.jit(jax.value_and_grad(loss, has_aux=True))(p_ref)
+
+    (_, out_fast), g_fast = loss_and_grad(fast)
+    (_, out_ref), g_ref = loss_and_grad(ref)
+    for a, b in zip(out_fast, out_ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    # Some normaliser gradients are exactly 0 in exact arithmetic (sparsemax ignores a shift of all scores)
+    # and rounding noise in float32: compare every leaf at the scale of the largest gradient.
+    scale = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(g_ref))
+    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_ref), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-5 * scale)
+
+
+def test_bfloat16_network_keeps_float32_parameters_and_outputs() -> None:
+    net = make_network("sparse", multi_relational=True, hidden=32, qkv_dim=32, dtype=jnp.bfloat16)
+    obs = random_obs(70, 6, 3, two_teams=True)
+    params = net.init(jax.random.key(71), obs)
+    assert {x.dtype for x in jax.tree.leaves(params)} == {jnp.dtype(jnp.float32)}
+    logits, value, aux = jax.jit(net.apply)(params, obs)
+    assert logits.dtype == value.dtype == aux["agent_attention"].dtype == jnp.float32
+    np.testing.assert_allclose(aux["agent_attention"].sum(-1), 1.0, atol=1e-5)  # normalised in float32
+    ref = make_network("sparse", multi_relational=True, hidden=32, qkv_dim=32)
+    logits_32, _, _ = jax.jit(ref.apply)(params, obs)
+    np.testing.assert_allclose(logits, logits_32, atol=0.05 * float(jnp.abs(logits_32).max()) + 1e-4)

@@ -115,13 +115,15 @@ def test_cross_play_scores_reproduce_the_paper():
     assert scores["sparse"]["win_red"] == 41 and scores["sparse"]["win_blue"] == 1
 
 
-def test_learning_floor_coverage_3():
-    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin."""
+@pytest.mark.parametrize("dtype", [None, jnp.bfloat16], ids=["float32", "bfloat16"])
+def test_learning_floor_coverage_3(dtype):
+    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin,
+    with float32 activations and with bfloat16 ones (float32 parameters, optimizer state and losses)."""
     env = swarm_mjx.make("coverage", n_agents=3, episode_length=25)
     cfg = ppo.PPOConfig(
         num_envs=16, num_steps=25, num_minibatches=4, update_epochs=4, total_steps=16 * 25 * 80, learning_rate=1e-3
     )
-    net = make_network("sparse", hidden=64)
+    net = make_network("sparse", hidden=64, dtype=dtype)
     tr = ppo.make_train(cfg, env, net, updates_per_call=20)
     state = tr.init(jax.random.PRNGKey(0))
     for _ in range(cfg.num_updates // 20):

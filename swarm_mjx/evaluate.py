@@ -123,14 +123,19 @@ def cross_play(env, teams: dict[str, tuple], key, episodes: int = 50) -> dict[st
 
 
 def scores_from_table(table: dict[str, dict[str, tuple[int, int, int]]]) -> dict[str, dict[str, int]]:
-    """win_red, win_blue and overall per algorithm from a cross-play table (diagonal excluded)."""
+    """win_red, win_blue and overall per algorithm from a cross-play table, as the paper scores it.
+
+    ``table[red][blue] = (red wins, blue wins, draws)``. Against the other algorithms only (diagonal
+    excluded): ``win_red`` is the algorithm's net wins playing red (its wins minus its losses, summed over
+    the blue opponents), ``win_blue`` the same playing blue, ``overall = win_red + win_blue`` (paper,
+    Table II: sparse-Att 41 - 15 = 26).
+    """
     out = {}
     for a in table:
         others = [o for o in table if o != a]
-        win_red = sum(table[a][o][0] for o in others)
-        win_blue = sum(table[o][a][1] for o in others)
-        lost = sum(table[a][o][1] for o in others) + sum(table[o][a][0] for o in others)
-        out[a] = {"win_red": win_red, "win_blue": win_blue, "overall": win_red + win_blue - lost}
+        win_red = sum(table[a][o][0] - table[a][o][1] for o in others)
+        win_blue = sum(table[o][a][1] - table[o][a][0] for o in others)
+        out[a] = {"win_red": win_red, "win_blue": win_blue, "overall": win_red + win_blue}
     return out
 
 

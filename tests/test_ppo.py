@@ -111,8 +111,12 @@ def test_cross_play_scores_reproduce_the_paper():
         "MAAC": {"sparse": (7, 0, 43), "dense": (2, 0, 48), "MAAC": (3, 0, 47)},
     }
     scores = evaluate.scores_from_table(table)
-    assert {k: v["overall"] for k, v in scores.items()} == {"sparse": 26, "dense": -6, "MAAC": -20}
-    assert scores["sparse"]["win_red"] == 41 and scores["sparse"]["win_blue"] == 1
+    # The paper's Table II, every margin: win_red 41 / 11 / 9, win_blue -15 / -17 / -29, overall 26 / -6 / -20.
+    assert {k: (v["win_red"], v["win_blue"], v["overall"]) for k, v in scores.items()} == {
+        "sparse": (41, -15, 26),
+        "dense": (11, -17, -6),
+        "MAAC": (9, -29, -20),
+    }
 
 
 @pytest.mark.parametrize("dtype", [None, jnp.bfloat16], ids=["float32", "bfloat16"])

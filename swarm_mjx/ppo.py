@@ -142,14 +142,43 @@ def ppo_loss(params, apply_fn, batch: Batch, cfg: PPOConfig):
     return total, stats
 
 
+def skip_if_not_finite(inner: optax.GradientTransformation) -> optax.GradientTransformationExtraArgs:
+    """``inner``, but a step whose gradients, updates or resulting params hold a NaN or inf is skipped.
+
+    A skipped step returns zero updates and keeps ``inner``'s state. ``optax.apply_if_finite`` checks the
+    gradients only, so a NaN learning rate (finite gradients, NaN updates) or an update that overflows the
+    params would still reach them. The state is optax's ``ApplyIfFiniteState``: ``notfinite_count``
+    (consecutive skips), ``last_finite``, ``total_notfinite``, ``inner_state``.
+    """
+
+    def init(params):
+        zero = jnp.zeros([], jnp.int32)
+        return optax.ApplyIfFiniteState(zero, jnp.array(True), zero, inner.init(params))
+
+    def update(grads, state, params=None, **extra_args):
+        updates, inner_state = inner.update(grads, state.inner_state, params, **extra_args)
+        checked = (grads, updates) if params is None else (grads, updates, optax.apply_updates(params, updates))
+        ok = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(checked)]))
+        updates = jax.tree.map(lambda u: jnp.where(ok, u, jnp.zeros_like(u)), updates)
+        inner_state = jax.tree.map(lambda new, old: jnp.where(ok, new, old), inner_state, state.inner_state)
+        skipped = (~ok).astype(jnp.int32)
+        return updates, optax.ApplyIfFiniteState(
+            notfinite_count=(state.notfinite_count + 1) * skipped,
+            last_finite=ok,
+            total_notfinite=state.total_notfinite + skipped,
+            inner_state=inner_state,
+        )
+
+    return optax.GradientTransformationExtraArgs(init, update)
+
+
 def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
-    """Adam after global-norm clipping; a step with a non-finite gradient is skipped entirely."""
+    """Adam after global-norm clipping; a step with non-finite gradients, updates or params is skipped."""
     lr = cfg.learning_rate
     if cfg.anneal_lr:
         total = cfg.num_updates * cfg.update_epochs * cfg.num_minibatches
         lr = optax.linear_schedule(cfg.learning_rate, 0.0, total)
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
-    return optax.apply_if_finite(tx, max_consecutive_errors=1_000_000)
+    return skip_if_not_finite(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5)))
 
 
 class Trainer(NamedTuple):

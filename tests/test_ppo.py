@@ -61,6 +61,34 @@ def test_nan_gradients_never_reach_the_params(trainer):
     assert int(opt_state.notfinite_count) == 1
 
 
+@pytest.mark.parametrize(
+    ("learning_rate", "param", "grad"),
+    [(float("nan"), 0.5, 1.0), (float("inf"), 0.5, 1.0), (1e38, 3e38, -1.0)],
+    ids=["nan-lr", "inf-lr", "params-overflow"],
+)
+def test_non_finite_updates_never_reach_the_params(learning_rate, param, grad):
+    """Finite gradients, but updates (a NaN or inf learning rate) or updated params (overflow) that are not:
+    the step is skipped and counted, and the optimizer's state is left as it was."""
+    tx = ppo.make_optimizer(ppo.PPOConfig(learning_rate=learning_rate))
+    params = {"w": jnp.full(3, param, jnp.float32), "b": jnp.zeros(2, jnp.float32)}
+    grads = {"w": jnp.full(3, grad, jnp.float32), "b": jnp.ones(2, jnp.float32)}
+    state = tx.init(params)
+    for step in (1, 2):
+        updates, new_state = tx.update(grads, state, params)
+        new = optax.apply_updates(params, updates)
+        for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(new), strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert int(new_state.notfinite_count) == step and int(new_state.total_notfinite) == step
+        for a, b in zip(jax.tree.leaves(state.inner_state), jax.tree.leaves(new_state.inner_state), strict=True):
+            np.testing.assert_array_equal(a, b)  # Adam's moments and step count untouched
+        state = new_state
+    # A finite step afterwards is applied and resets the consecutive count (not the total).
+    good = ppo.make_optimizer(ppo.PPOConfig(learning_rate=1e-3))
+    updates, good_state = good.update(grads, state, params)
+    assert any(np.any(np.asarray(u) != 0) for u in jax.tree.leaves(updates))
+    assert int(good_state.notfinite_count) == 0 and int(good_state.total_notfinite) == 2
+
+
 def test_checkpoint_refuses_nan_params(tmp_path, trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     bad = state._replace(params=jax.tree.map(lambda x: x * jnp.nan, state.params))

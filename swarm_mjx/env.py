@@ -9,6 +9,7 @@ physics, so the MJX path (``step``) and the CPU MuJoCo path (``swarm_mjx.cpu``) 
 from __future__ import annotations
 
 import dataclasses
+import operator
 from typing import Any, NamedTuple
 
 import jax
@@ -26,6 +27,7 @@ DISCRETE_CONTROLS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=n
 NUM_DISCRETE_ACTIONS = 5
 # A speed far above the 2 m/s terminal speed: beyond it the state is called exploding.
 MAX_SPEED = 50.0
+# Likewise a position further from the arena than MAX_SPEED times the elapsed time (``SwarmEnv.position_limit``).
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,25 +78,24 @@ class EnvConfig:
     ``info['assign_duals']``; ``info['assign_warm']`` is False, a cold start, on an episode's first step).
     The same optimum in fewer solver steps (``swarm_mjx.assign.assignment_cost_warm``)."""
 
+    def __post_init__(self):
+        self.validate()  # every config that exists is a valid one (``dataclasses.replace`` included)
+
     def validate(self) -> None:
-        if not isinstance(self.n_agents, int) or self.n_agents < 1:
-            raise ValueError(f"n_agents must be an integer >= 1, got {self.n_agents!r}")
-        if self.episode_length < 1:
-            raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
-        if self.substeps < 1:
-            raise ValueError(f"substeps must be >= 1, got {self.substeps}")
-        if self.jacobian not in ("sparse", "dense", "auto"):
-            raise ValueError(f"jacobian must be one of 'sparse', 'dense', 'auto', got {self.jacobian!r}")
-        if self.pipeline not in ("auto", "full", "velocity"):
-            raise ValueError(f"pipeline must be 'auto', 'full' or 'velocity', got {self.pipeline!r}")
-        if self.assignment_unroll < 1:
-            raise ValueError(f"assignment_unroll must be >= 1, got {self.assignment_unroll}")
-        if self.substep_unroll < 1:
-            raise ValueError(f"substep_unroll must be >= 1, got {self.substep_unroll}")
-        if self.contact not in ("spring", "mjx", "none"):
-            raise ValueError(f"contact must be one of 'spring', 'mjx', 'none', got {self.contact!r}")
-        if self.comm_radius is not None and self.comm_radius <= 0:
-            raise ValueError(f"comm_radius must be positive or None, got {self.comm_radius}")
+        """ValueError naming the first field out of its valid range (scene configs add their own fields)."""
+        for name in ("n_agents", "episode_length", "substeps", "substep_unroll", "assignment_unroll"):
+            check_number(self, name, (">=", 1), integer=True)
+        check_number(self, "max_geom_pairs", (">=", 0), integer=True)
+        check_bool(self, "continuous_actions")
+        check_bool(self, "assignment_warm_start")
+        check_number(self, "comm_radius", (">", 0), optional=True)
+        for name in ("control_dt", "agent_radius", "agent_mass", "force"):
+            check_number(self, name, (">", 0))
+        for name in ("agent_damping", "contact_stiffness", "contact_damping"):
+            check_number(self, name, (">=", 0))
+        check_choice(self, "contact", ("spring", "mjx", "none"))
+        check_choice(self, "jacobian", ("sparse", "dense", "auto"))
+        check_choice(self, "pipeline", ("auto", "full", "velocity"))
 
     @property
     def timestep(self) -> float:
@@ -194,6 +195,17 @@ class SwarmEnv:
     @property
     def n_landmarks(self) -> int:
         return 0
+
+    @property
+    def arena_extent(self) -> float:
+        """The largest |x| or |y| of any initial position (agents, landmarks, ball)."""
+        raise NotImplementedError
+
+    def position_limit(self, step) -> jax.Array:
+        """The largest |x| or |y| a body can reach in ``step`` control steps from the arena without ever
+        averaging more than ``MAX_SPEED``: beyond it the state has exploded (e.g. 1e20, where squared
+        distances overflow float32 and the reward turns -inf)."""
+        return self.arena_extent + MAX_SPEED * self.config.control_dt * jnp.asarray(step, jnp.float32)
 
     def _lookup_ids(self) -> None:
         m = self.mj_model
@@ -404,14 +416,23 @@ class SwarmEnv:
     def evaluate(self, prev: Snapshot, cur: Snapshot, info: dict, invalid, fault=False) -> SwarmEnv.Outcome:
         """Observation, reward, termination and metrics after a step from ``prev`` to ``cur``.
 
-        A non-finite or exploding state (or ``fault``, e.g. a CPU MuJoCo warning) ends the episode with
-        its reward masked and a finite observation; ``metrics['unstable']`` says so.
+        A non-finite or exploding state (a speed beyond ``MAX_SPEED``, a position beyond
+        ``position_limit``) or ``fault`` (e.g. a CPU MuJoCo warning) ends the episode with its reward masked
+        and a finite observation (NaN as 0, positions and speeds clipped to those limits);
+        ``metrics['unstable']`` says so. Clipping leaves a stable state as it is.
         """
         step = info["step"] + 1
+        limit = self.position_limit(step)
         finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in cur]))
         speed_ok = jnp.all(jnp.abs(cur.vel) < MAX_SPEED) & jnp.all(jnp.abs(cur.ball_vel) < MAX_SPEED)
-        unstable = ~(finite & speed_ok) | jnp.asarray(fault)
-        clean = lambda s: Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))  # noqa: E731
+        where_ok = jnp.all(jnp.array([jnp.all(jnp.abs(x) <= limit) for x in (cur.pos, cur.ball_pos, cur.landmarks)]))
+        unstable = ~(finite & speed_ok & where_ok) | jnp.asarray(fault)
+
+        def clean(s: Snapshot) -> Snapshot:
+            s = Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))
+            bounds = (limit, MAX_SPEED, limit, MAX_SPEED, limit)  # Snapshot's order: pos, vel, ball_pos, ...
+            return Snapshot(*(jnp.clip(x, -b, b) for x, b in zip(s, bounds, strict=True)))
+
         prev, cur = clean(prev), clean(cur)
         carry = {k: info[k] for k in self._task_carry0()}
         terms, done, metrics, carry = self._task(prev, cur, carry)
@@ -461,6 +482,38 @@ class SwarmEnv:
     def _task_carry0(self) -> dict[str, jax.Array]:
         """The task's carry on an episode's first step (kept in ``State.info``; none by default)."""
         return {}
+
+
+# ----- config checks ------------------------------------------------------------------------------
+_COMPARE = {">": operator.gt, ">=": operator.ge, "<": operator.lt, "<=": operator.le}
+
+
+def check_number(config, name: str, *bounds, integer: bool = False, optional: bool = False, note: str = "") -> None:
+    """ValueError unless ``config.<name>`` is a finite number (an integer if ``integer``; None if
+    ``optional``) meeting every ``(op, bound)`` of ``bounds``, e.g. ``(">", 0)``; it names the field and the
+    range (``note``: where a bound comes from)."""
+    value = getattr(config, name)
+    if optional and value is None:
+        return
+    types = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    ok = isinstance(value, types) and not isinstance(value, bool) and np.isfinite(value)
+    if not (ok and all(_COMPARE[op](value, bound) for op, bound in bounds)):
+        valid = "an integer" if integer else "a finite number"
+        valid += "".join(f"{' and' if i else ''} {op} {bound:g}" for i, (op, bound) in enumerate(bounds))
+        valid += " or None" if optional else ""
+        raise ValueError(f"{name} must be {valid}{f' ({note})' if note else ''}, got {value!r}")
+
+
+def check_bool(config, name: str) -> None:
+    value = getattr(config, name)
+    if not isinstance(value, bool | np.bool_):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
+def check_choice(config, name: str, choices: tuple[str, ...]) -> None:
+    value = getattr(config, name)
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
 
 
 # ----- helpers the scenes share -------------------------------------------------------------------

@@ -12,6 +12,7 @@ from scipy.optimize import linear_sum_assignment
 
 import swarm_mjx
 from swarm_mjx import wrappers
+from swarm_mjx.cpu import CpuEnv
 from swarm_mjx.env import Snapshot
 from swarm_mjx.scenes import compose
 
@@ -52,6 +53,24 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"substep_unroll": 0}, "substep_unroll"),
         ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
         ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
+        # Non-physical numbers: each names the field and its valid range.
+        ("coverage", {"control_dt": 0.0}, r"control_dt must be a finite number > 0, got 0.0"),
+        ("coverage", {"control_dt": -0.1}, r"control_dt must be a finite number > 0, got -0.1"),
+        ("coverage", {"control_dt": float("nan")}, r"control_dt must be a finite number > 0, got nan"),
+        ("formation", {"force": float("nan")}, r"force must be a finite number > 0, got nan"),
+        ("coverage", {"contact_stiffness": -1.0}, r"contact_stiffness must be a finite number >= 0"),
+        ("soccer", {"mouth_width": -0.5}, r"mouth_width must be a finite number > 0 and <= 1.6"),
+        ("soccer", {"mouth_width": 2.0}, r"mouth_width must be a finite number > 0 and <= 1.6"),
+        ("coverage", {"comm_radius": float("nan")}, r"comm_radius must be a finite number > 0 or None, got nan"),
+        ("coverage", {"continuous_actions": "no"}, r"continuous_actions must be True or False, got 'no'"),
+        ("coverage", {"substeps": 2.5}, r"substeps must be an integer >= 1, got 2.5"),
+        ("coverage", {"n_agents": True}, r"n_agents must be an integer >= 1, got True"),
+        ("coverage", {"arena_half": 0.0}, r"arena_half must be a finite number > 0, got 0.0"),
+        ("formation", {"arena_half": float("inf")}, r"arena_half must be a finite number > 0, got inf"),
+        ("formation", {"outer_radius": 0.4}, r"outer_radius must be a finite number > 0.5 \(inner_radius"),
+        ("soccer", {"half_x": -1.2}, r"half_x must be a finite number > 0, got -1.2"),
+        ("soccer", {"kickoff_gap": 1.2}, r"kickoff_gap must be a finite number >= 0 and < 1.2"),
+        ("soccer", {"goal_weight": float("nan")}, r"goal_weight must be a finite number, got nan"),
     ],
 )
 def test_invalid_config_is_a_value_error(scene, overrides, message):
@@ -330,6 +349,36 @@ def test_nan_state_ends_episode_with_masked_reward(scene):
     assert bool(out.terminated) and out.metrics["unstable"] == 1.0
     np.testing.assert_array_equal(out.reward, 0.0)
     assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))
+
+
+@pytest.mark.parametrize("backend", ["mjx", "cpu"])
+def test_far_position_ends_episode_with_finite_step(scene, backend):
+    """A huge but finite position (1e6, under CPU MuJoCo's own 1e10 check; 1e20, where squared distances
+    overflow float32 and the reward turned -inf) ends the episode: reward masked, observations finite and
+    within reach of the arena (its half-size plus one control step at 50 m/s). 3 m out of an open arena (no
+    walls to fling the agent back) is left alone."""
+    env, reset, step = jitted(scene)
+    cpu = CpuEnv(env) if backend == "cpu" else None
+    reach = {"coverage": 1.0, "formation": 1.0, "soccer": 1.2}[scene] + 50.0 * 0.1
+    stop = np.zeros(env.n_agents, np.int32)
+    cases = [(1e6, True), (1e20, True), (-1e20, True)] + ([(3.0, False)] if scene != "soccer" else [])
+    for x, flagged in cases:
+        state = reset(jax.random.PRNGKey(0))
+        qpos = np.array(state.data.qpos)
+        qpos[env._agent_qpos[0, 0]] = x
+        if cpu is None:
+            out = step(state.replace(data=state.data.replace(qpos=jnp.asarray(qpos))), jnp.asarray(stop))
+        else:
+            cpu.reset(jax.random.PRNGKey(0))
+            cpu.set_state(qpos, np.zeros(env.mj_model.nv))
+            out = cpu.step(stop)
+        assert float(out.metrics["unstable"]) == float(flagged), x
+        assert bool(out.terminated) == flagged, x
+        for leaf in (out.obs.self, out.obs.entities, out.reward, *out.metrics.values()):
+            assert np.all(np.isfinite(leaf)), x
+        if flagged:
+            np.testing.assert_array_equal(out.reward, 0.0)
+            assert np.abs(out.obs.self[:, :2]).max() <= reach, x
 
 
 def batch_rollout(env, steps: int, num_envs: int = 3) -> list:

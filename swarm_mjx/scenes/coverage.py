@@ -7,7 +7,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
+from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid, uniform
 from swarm_mjx.scenes.common import AGENT_RGBA, assignment_carry0, compose_arena, solve_assignment
 
 
@@ -22,6 +22,12 @@ class CoverageConfig(EnvConfig):
     coverage_weight: float = 1.0
     """Weight of the reward term ``coverage`` = -mean assigned distance."""
 
+    def validate(self) -> None:
+        super().validate()
+        check_number(self, "arena_half", (">", 0))
+        check_number(self, "success_radius", (">", 0))
+        check_number(self, "coverage_weight")
+
 
 class Coverage(SwarmEnv):
     name = "coverage"
@@ -30,6 +36,10 @@ class Coverage(SwarmEnv):
     @property
     def n_landmarks(self) -> int:
         return self.config.n_agents
+
+    @property
+    def arena_extent(self) -> float:
+        return self.config.arena_half
 
     def _validate_scene(self) -> None:
         side = 2 * self.config.arena_half

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid, uniform
+from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid, uniform
 from swarm_mjx.scenes.common import assignment_carry0, compose_arena, solve_assignment
 
 INNER_RGBA = (0.25, 0.45, 0.9, 1.0)
@@ -45,6 +45,16 @@ class FormationConfig(EnvConfig):
     success_radius: float = 0.1
     formation_weight: float = 1.0
 
+    def validate(self) -> None:
+        super().validate()
+        check_number(self, "arena_half", (">", 0))
+        check_number(self, "landmark_half", (">=", 0))
+        check_number(self, "inner_radius", (">", 0))
+        check_number(self, "outer_radius", (">", self.inner_radius), note="inner_radius: the outer ring lies outside")
+        for name in ("distance_clip", "success_radius"):
+            check_number(self, name, (">", 0))
+        check_number(self, "formation_weight")
+
 
 class Formation(SwarmEnv):
     name = "formation"
@@ -53,6 +63,10 @@ class Formation(SwarmEnv):
     @property
     def n_landmarks(self) -> int:
         return 1
+
+    @property
+    def arena_extent(self) -> float:
+        return max(self.config.arena_half, self.config.landmark_half)
 
     def _validate_scene(self) -> None:
         n = self.config.n_agents

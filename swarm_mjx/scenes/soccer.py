@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from swarm_mjx import contact
-from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, grid_shape, sample_grid
+from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid
 from swarm_mjx.scenes import compose
 
 RED_RGBA = (0.9, 0.2, 0.2, 1.0)
@@ -42,6 +42,16 @@ class SoccerConfig(EnvConfig):
     approach_weight: float = 0.1
     """Shaping: weight of the nearest teammate's approach (m) to the ball, minus the opponent's."""
 
+    def validate(self) -> None:
+        super().validate()
+        for name in ("half_x", "half_y", "ball_radius", "ball_mass"):
+            check_number(self, name, (">", 0))
+        check_number(self, "mouth_width", (">", 0), ("<=", 2 * self.half_y), note="2 * half_y: the end wall's length")
+        check_number(self, "ball_damping", (">=", 0))
+        check_number(self, "kickoff_gap", (">=", 0), ("<", self.half_x), note="half_x: inside each team's half")
+        for name in ("goal_weight", "ball_progress_weight", "approach_weight"):
+            check_number(self, name)
+
 
 class Soccer(SwarmEnv):
     name = "soccer"
@@ -56,6 +66,10 @@ class Soccer(SwarmEnv):
         self.walls = contact.Walls(cfg.half_x, cfg.half_y, cfg.mouth_width / 2)
         width = cfg.half_x - cfg.kickoff_gap
         self._grid = grid_shape(cfg.n_agents // 2, width, 2 * cfg.half_y, cfg.agent_radius)
+
+    @property
+    def arena_extent(self) -> float:
+        return max(self.config.half_x, self.config.half_y)
 
     @property
     def n_per_team(self) -> int:

@@ -302,6 +302,7 @@ class SwarmEnv:
 
         Soccer actions are in each team's own (mirrored) frame, like its observations.
         """
+        self.check_state(state)
         ctrl, invalid = self.action_to_ctrl(action)
         data = state.data
         prev = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
@@ -331,6 +332,17 @@ class SwarmEnv:
 
         return jax.lax.fori_loop(0, self.config.substeps, substep, data, unroll=self.config.substep_unroll)
 
+    def check_state(self, state: State) -> None:
+        """ValueError unless ``state`` has this env's shapes (one env's, not a batch's; not another size's)."""
+        expected = {"data.qpos": (self.mj_model.nq,), "obs.self": (self.n_agents, 4)}
+        found = {"data.qpos": np.shape(state.data.qpos), "obs.self": np.shape(state.obs.self)}
+        if found != expected:
+            raise ValueError(
+                f"{self.name} (n_agents={self.n_agents}): the state does not come from this env: expected "
+                f"shapes {expected}, got {found} (a state of another scene or size, or a batch: step a batch "
+                "with swarm_mjx.wrappers.batch)"
+            )
+
     # ----- shared by both backends --------------------------------------------------------------
     def check_action(self, action) -> None:
         """Static checks of shape and dtype, plus value checks when the action is concrete.
@@ -339,20 +351,27 @@ class SwarmEnv:
         or out-of-range discrete actions are then flagged in ``metrics['invalid_action']`` and zero
         all controls, which is what CPU MuJoCo does with a NaN control.
         """
-        n = self.n_agents
-        shape = tuple(np.shape(action))
-        dtype = jnp.result_type(action)
-        if self.config.continuous_actions:
-            if shape != (n, 2) or not jnp.issubdtype(dtype, jnp.floating):
-                raise ValueError(f"{self.name}: expected float actions of shape ({n}, 2), got {dtype} {shape}")
-        elif shape != (n,) or not jnp.issubdtype(dtype, jnp.integer):
-            raise ValueError(f"{self.name}: expected int32 actions of shape ({n},), got {dtype} {shape}")
+        n, continuous = self.n_agents, self.config.continuous_actions
+        want_shape, want_kind = ((n, 2), jnp.floating) if continuous else ((n,), jnp.integer)
+        expected = f"{'float32' if continuous else 'int32'} actions of shape {want_shape}"
+        if not isinstance(action, jax.Array | np.ndarray | np.generic):
+            raise ValueError(f"{self.name}: expected {expected} as a jax or numpy array, got a {type(action).__name__}")
+        shape, dtype = tuple(np.shape(action)), jnp.result_type(action)
+        if shape != want_shape or not jnp.issubdtype(dtype, want_kind):
+            raise ValueError(f"{self.name}: expected {expected}, got {dtype} {shape}")
         if isinstance(action, jax.core.Tracer):
             return
         values = np.asarray(action)
-        if self.config.continuous_actions and not np.all(np.isfinite(values)):
-            raise ValueError(f"{self.name}: actions must be finite, got NaN or inf")
-        if not self.config.continuous_actions and (values.min() < 0 or values.max() >= NUM_DISCRETE_ACTIONS):
+        if continuous:
+            # float32 is what the physics gets: 1e300 (float64) would become inf there.
+            bad = ~(np.abs(values) <= np.finfo(np.float32).max)
+            if bad.any():
+                agents = [self.agent_names[i] for i in np.unique(np.nonzero(bad)[0])]
+                raise ValueError(
+                    f"{self.name}: actions must be finite float32 values (those beyond [-1, 1] act as clipped); "
+                    f"{agents} got {values[np.any(bad, axis=-1)].tolist()}"
+                )
+        elif values.min() < 0 or values.max() >= NUM_DISCRETE_ACTIONS:
             raise ValueError(f"{self.name}: discrete actions must lie in [0, {NUM_DISCRETE_ACTIONS}), got {values}")
 
     def action_to_ctrl(self, action) -> tuple[jax.Array, jax.Array]:

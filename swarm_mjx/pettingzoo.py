@@ -289,7 +289,8 @@ class SwarmParallelEnv(ParallelEnv):
             )
         if not np.all(np.isfinite(value)):
             raise ValueError(f"{self}: action for {agent!r} must be finite, got {value}")
-        return value.astype(np.float32)
+        # Clipped before float32 (as the env would clip it): a finite 1e300 acts as 1, not as float32's inf.
+        return np.clip(value, -1.0, 1.0).astype(np.float32)
 
 
 def parallel_env(scene: str, render_mode: str | None = None, **config: Any) -> SwarmParallelEnv:

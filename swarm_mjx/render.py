@@ -112,10 +112,21 @@ def gl_error_message(backend: str, err: BaseException) -> str:
     return f"MuJoCo could not create an OpenGL context with MUJOCO_GL={name!r} ({_describe(err)}). {hint} {headless}"
 
 
+def check_frame_size(model: mujoco.MjModel, width, height) -> None:
+    """ValueError unless ``width`` and ``height`` are integers in [1, the model's offscreen buffer]."""
+    limits = {"width": model.vis.global_.offwidth, "height": model.vis.global_.offheight}
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 1 <= value <= limits[name]:
+            raise ValueError(
+                f"{name} must be an integer in [1, {limits[name]}] (the model's offscreen buffer), got {value!r}"
+            )
+
+
 def make_renderer(model: mujoco.MjModel, height: int, width: int, max_geom: int = 10_000) -> mujoco.Renderer:
     """``mujoco.Renderer`` for ``model``; a GL backend that fails to load raises a RuntimeError saying
-    which backend was tried and which Debian package provides it. Sizes beyond the model's offscreen
-    buffer stay MuJoCo's ValueError."""
+    which backend was tried and which Debian package provides it. A size outside [1, the model's
+    offscreen buffer] is a ValueError, checked first (MuJoCo's own error for 0 would read as a GL one)."""
+    check_frame_size(model, width, height)
     backend = os.environ.get("MUJOCO_GL", "")
     try:
         _bind_gl_context()
@@ -337,8 +348,8 @@ def render_frames(
     max_width = max(2.0, 6.0 * height / 480)  # pixels: 6 px at 480 px frames
 
     data = mujoco.MjData(model)
+    renderer = make_renderer(model, height, width, max_geom=max_geom)  # checks the size first
     frames = np.empty((t_max, height, width, 3), np.uint8)
-    renderer = make_renderer(model, height, width, max_geom=max_geom)
     try:
         for t in range(t_max):
             data.qpos[:] = qpos[t]
@@ -439,6 +450,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
         "--checkpoint", type=Path, default=None, metavar="RUN_DIR", help="a trained run (its config sets the scene)"
     )
     args = p.parse_args(argv)
+    for flag, value in (("--steps", args.steps), ("--num-envs", args.num_envs)):
+        if value < 1:
+            p.error(f"{flag} must be >= 1, got {value}")
+    for flag, value in (("--width", args.width), ("--height", args.height)):
+        if value < 2 or value % 2:
+            p.error(f"{flag} must be an even number of pixels >= 2 (H.264 needs even sizes), got {value}")
     if not 0 <= args.env_index < args.num_envs:
         p.error(f"--env-index must lie in [0, --num-envs={args.num_envs}), got {args.env_index}")
     backend = use_gl_backend()
@@ -457,6 +474,10 @@ def main(argv: Sequence[str] | None = None) -> Path:
             p.error(str(err))
     else:
         policy = random_policy(env, graph=args.graph)
+    try:
+        check_frame_size(env.mj_model, args.width, args.height)
+    except ValueError as err:
+        p.error(f"--{err}")
     roll = rollout(env, policy, jax.random.PRNGKey(args.seed), args.steps, args.num_envs)
     qpos, mocap = select_env((roll.qpos, roll.mocap_pos), args.env_index)
     attention = None if roll.attention is None else select_env(roll.attention, args.env_index)

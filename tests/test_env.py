@@ -324,6 +324,19 @@ def test_wrong_action_shape_or_dtype(scene):
         env.step(state, jnp.array([0, 1, 7, 0], jnp.int32))
 
 
+def test_list_action_and_foreign_state_are_clear_errors():
+    env, reset, step = jitted("coverage")
+    state = reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=r"expected int32 actions of shape \(4,\) as a jax or numpy array, got a list"):
+        env.step(state, [0, 1, 2, 3])
+    other = jitted("coverage", n_agents=5)[1](jax.random.PRNGKey(0))  # a state of a 5-agent env
+    batch = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    for wrong in (other, batch):
+        for stepper in (step, env.step):
+            with pytest.raises(ValueError, match=r"coverage \(n_agents=4\): the state does not come from this env"):
+                stepper(wrong, jnp.zeros(4, jnp.int32))
+
+
 def test_continuous_clipping_and_nan():
     env = swarm_mjx.make("coverage", n_agents=3, continuous_actions=True)
     assert env.num_actions == 2
@@ -333,6 +346,11 @@ def test_continuous_clipping_and_nan():
     np.testing.assert_array_equal(step(state, big).data.qpos, step(state, jnp.clip(big, -1, 1)).data.qpos)
     with pytest.raises(ValueError, match="finite"):
         env.step(state, big.at[0, 0].set(jnp.nan))
+    # A finite float64 beyond float32 would reach the physics as inf: named, not called NaN.
+    huge = np.asarray(big, np.float64)
+    huge[1, 0] = 1e300
+    with pytest.raises(ValueError, match=r"finite float32 values.*\['agent_1'\] got \[\[1e\+300, 0\.2"):
+        env.step(state, huge)
     # Under jit a NaN cannot raise: it zeroes every control and is flagged.
     out = step(state, big.at[0, 0].set(jnp.nan))
     assert out.metrics["invalid_action"] == 1.0

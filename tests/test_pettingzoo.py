@@ -302,6 +302,8 @@ def test_out_of_range_continuous_actions_act_clipped():
     penv = shared("soccer", continuous=True)
     rng = np.random.default_rng(0)
     raw = [{a: rng.uniform(-4, 4, 2) for a in penv.possible_agents} for _ in range(10)]
+    raw[3]["blue_1"] = np.array([1e300, -1e300])  # finite, far beyond float32's range
+    raw[5]["red_0"] = np.array([-1e39, 0.5])
     clipped = [{a: np.clip(v, -1, 1).astype(np.float32) for a, v in step.items()} for step in raw]
     assert any(np.any(np.abs(v) > 1) for step in raw for v in step.values())
     traces = []

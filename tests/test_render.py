@@ -4,6 +4,7 @@ error when no GL backend loads, and the command line."""
 from __future__ import annotations
 
 import os
+import re
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")  # before MuJoCo makes a GL context (render rebinds it if needed)
 
@@ -182,6 +183,36 @@ def test_cli_writes_playable_mp4(tmp_path):
     assert "wrote" in proc.stdout
     video = _mediapy().read_video(out)
     assert video.shape == (4, 48, 64, 3) and video.dtype == np.uint8
+
+
+def test_bad_frame_size_is_a_size_error_not_a_gl_one():
+    model = swarm_mjx.make("coverage", n_agents=2).mj_model
+    for height, width, message in (
+        (32, 0, r"width must be an integer in \[1, 1280\].*got 0"),
+        (-4, 32, r"height must be an integer in \[1, 1280\].*got -4"),
+        (32, 2000, r"width must be an integer in \[1, 1280\].*got 2000"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            render.make_renderer(model, height, width)
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--width", "0"], "--width must be an even number of pixels >= 2"),
+        (["--height", "47"], "--height must be an even number of pixels >= 2"),
+        (["--width", "2000"], r"--width must be an integer in \[1, 1280\]"),
+        (["--steps", "0"], "--steps must be >= 1, got 0"),
+        (["--num-envs", "0"], "--num-envs must be >= 1, got 0"),
+    ],
+)
+def test_cli_checks_sizes_before_rendering(capsys, flags, message):
+    with pytest.raises(SystemExit) as info:
+        render.main(["--scene", "coverage", "--n-agents", "2", *flags])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert "OSMesa" not in err and "MUJOCO_GL" not in err
 
 
 def test_cli_checkpoint_of_missing_run(capsys, tmp_path):

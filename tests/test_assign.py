@@ -110,10 +110,22 @@ def test_n100():
     _check(cost, _lsa(cost))
 
 
-def test_deterministic():
+def test_deterministic_across_separate_paths_and_optimal():
+    """On tie-rich inputs (where a solver's pick among equal optima could drift) the jitted solve, the
+    eager one (``jax.disable_jit``: the loops run in Python), a second jit of its own and a vmapped batch
+    give one permutation, bit for bit, and it attains scipy's optimum."""
     rng = np.random.default_rng(9)
-    cost = rng.integers(0, 3, size=(30, 30)).astype(np.float32)
-    np.testing.assert_array_equal(np.asarray(_lsa(cost)), np.asarray(_lsa(cost)))
+    ties = [rng.integers(0, hi, size=(12, 12)) for hi in (2, 3, 3, 5)]
+    costs = np.stack([*ties, np.ones((12, 12)), _distance_cost(rng, 12)]).astype(np.float32)
+    batched = np.asarray(jax.jit(jax.vmap(linear_sum_assignment))(costs))
+    second_jit = jax.jit(lambda c: linear_sum_assignment(c))
+    for cost, from_batch in zip(costs, batched, strict=True):
+        perm = np.asarray(_lsa(cost))
+        _check(cost, perm)
+        with jax.disable_jit():
+            eager = np.asarray(linear_sum_assignment(cost))
+        for other in (eager, np.asarray(second_jit(jnp.asarray(cost))), from_batch):
+            np.testing.assert_array_equal(other, perm)
 
 
 def test_input_dtypes():

@@ -232,25 +232,45 @@ def test_coverage_reward_is_scipy_optimal_assignment(warm_start):
     assert set(carry) == ({"assign_duals", "assign_warm"} if warm_start else set())
 
 
+def ring_by_hand(centre, radius: float, m: int) -> np.ndarray:
+    """[m, 2] a ring's targets as SPEC.md draws them, for m = 5 or 10 agents: the regular pentagon of
+    circumradius ``radius`` centred on ``centre``, one vertex straight up (+y); its 5 vertices, then (m = 10)
+    its 5 edge midpoints."""
+    up = np.deg2rad(90.0 + 72.0 * np.arange(5))  # the vertices, 72 degrees apart from +y
+    vertices = np.asarray(centre, np.float64) + radius * np.stack([np.cos(up), np.sin(up)], axis=-1)
+    if m == 5:
+        return vertices
+    assert m == 10
+    return np.concatenate([vertices, (vertices + np.roll(vertices, -1, axis=0)) / 2])
+
+
+def rings_by_hand(centre, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(inner, outer) targets: the SPEC's circumradii 0.5 and 1.0."""
+    return ring_by_hand(centre, 0.5, m), ring_by_hand(centre, 1.0, m)
+
+
 def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
-    env = swarm_mjx.make("formation", n_agents=10)
-    centre = jnp.array([0.2, -0.3])
-    inner, outer = env.targets(centre)
-    pos = np.concatenate([np.asarray(outer)[::-1], np.asarray(inner)])  # any order: assignment decides
+    env = swarm_mjx.make("formation", n_agents=20)
+    centre = np.array([0.2, -0.3])
+    inner, outer = rings_by_hand(centre, 10)
+    pos = np.concatenate([outer[::-1], inner])  # any order: the rings and the assignment decide
     task = first_step_task(env)
     terms, done, metrics = task(*[snap_of(env, pos, centre[None])] * 2)
     assert bool(done) and metrics["success"] == 1.0
     np.testing.assert_allclose(terms["formation"], 0.0, atol=1e-5)
-    pos[0] += np.array([0.0, 0.15])
-    terms, done, _ = task(*[snap_of(env, pos, centre[None])] * 2)
-    assert not bool(done)
-    np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
+    for ring in (0, 10):  # an outer agent, then an inner one, 0.15 off its target
+        missed = pos.copy()
+        missed[ring] += np.array([0.0, 0.15])
+        terms, done, metrics = task(*[snap_of(env, missed, centre[None])] * 2)
+        assert not bool(done) and metrics["success"] == 0.0
+        np.testing.assert_allclose(terms["formation"], formation_oracle(env, missed, centre), rtol=1e-5)
+        np.testing.assert_allclose(terms["formation"], -0.15 / 20, rtol=1e-4)
 
 
 def formation_oracle(env, pos, centre) -> float:
     """The formation reward by hand: split by distance to the landmark, then scipy within each team."""
-    inner, outer = env.targets(jnp.asarray(centre))
     m = env.n_agents // 2
+    inner, outer = rings_by_hand(centre, m)
     order = np.argsort(np.linalg.norm(pos - np.asarray(centre), axis=-1), kind="stable")
     cost = 0.0
     for idx, tgt in ((order[:m], inner), (order[m:], outer)):
@@ -276,13 +296,18 @@ def test_formation_warm_start_along_a_trajectory():
         np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
 
 
-def test_pentagon_targets_for_ten():
-    env = swarm_mjx.make("formation", n_agents=20)
-    inner, _ = env.targets(jnp.zeros(2))
-    inner = np.asarray(inner)
-    np.testing.assert_allclose(inner[0], [0.0, 0.5], atol=1e-6)  # a vertex pointing +y
-    np.testing.assert_allclose(np.linalg.norm(inner[0::2], axis=-1), 0.5, atol=1e-6)  # vertices
-    np.testing.assert_allclose(inner[1], (inner[0] + inner[2]) / 2, atol=1e-6)  # edge midpoints
+@pytest.mark.parametrize("n_agents", [10, 20])
+def test_pentagon_targets_match_the_spec(n_agents):
+    """Both rings' targets, as sets, are the hand-built pentagons' points (vertices; for 10 a ring, midpoints too)."""
+    env = swarm_mjx.make("formation", n_agents=n_agents)
+    centre = np.array([-0.1, 0.4])
+    for got, want in zip(env.targets(jnp.asarray(centre)), rings_by_hand(centre, n_agents // 2), strict=True):
+        got = np.asarray(got)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got[0], want[0], atol=1e-6)  # the +y vertex first
+        gap = np.linalg.norm(got[:, None] - want[None], axis=-1)
+        r, c = linear_sum_assignment(gap)
+        np.testing.assert_allclose(gap[r, c], 0.0, atol=1e-6)
 
 
 def test_soccer_goal_scores_and_near_miss_does_not():

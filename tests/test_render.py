@@ -143,8 +143,8 @@ def test_missing_gl_backend_names_the_package(monkeypatch):
     env["MUJOCO_GL"] = "glfw"
     out = subprocess.run([sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    if "RENDERER_OK" not in out.stdout:
-        assert "MUJOCO_GL='glfw'" in out.stdout and "libosmesa6" in out.stdout, out.stdout
+    assert "RENDERER_OK" not in out.stdout, "GLFW made a context without a display: this test's premise fails here"
+    assert "ERROR:" in out.stdout and "MUJOCO_GL='glfw'" in out.stdout and "libosmesa6" in out.stdout, out.stdout
 
     # In process, whatever this machine has: a renderer that fails the way a missing EGL does.
     def no_egl(*args, **kwargs):

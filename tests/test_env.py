@@ -12,6 +12,7 @@ from scipy.optimize import linear_sum_assignment
 
 import swarm_mjx
 from swarm_mjx import wrappers
+from swarm_mjx.cpu import CpuEnv
 from swarm_mjx.env import Snapshot
 from swarm_mjx.scenes import compose
 
@@ -52,6 +53,24 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"substep_unroll": 0}, "substep_unroll"),
         ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
         ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
+        # Non-physical numbers: each names the field and its valid range.
+        ("coverage", {"control_dt": 0.0}, r"control_dt must be a finite number > 0, got 0.0"),
+        ("coverage", {"control_dt": -0.1}, r"control_dt must be a finite number > 0, got -0.1"),
+        ("coverage", {"control_dt": float("nan")}, r"control_dt must be a finite number > 0, got nan"),
+        ("formation", {"force": float("nan")}, r"force must be a finite number > 0, got nan"),
+        ("coverage", {"contact_stiffness": -1.0}, r"contact_stiffness must be a finite number >= 0"),
+        ("soccer", {"mouth_width": -0.5}, r"mouth_width must be a finite number > 0 and <= 1.6"),
+        ("soccer", {"mouth_width": 2.0}, r"mouth_width must be a finite number > 0 and <= 1.6"),
+        ("coverage", {"comm_radius": float("nan")}, r"comm_radius must be a finite number > 0 or None, got nan"),
+        ("coverage", {"continuous_actions": "no"}, r"continuous_actions must be True or False, got 'no'"),
+        ("coverage", {"substeps": 2.5}, r"substeps must be an integer >= 1, got 2.5"),
+        ("coverage", {"n_agents": True}, r"n_agents must be an integer >= 1, got True"),
+        ("coverage", {"arena_half": 0.0}, r"arena_half must be a finite number > 0, got 0.0"),
+        ("formation", {"arena_half": float("inf")}, r"arena_half must be a finite number > 0, got inf"),
+        ("formation", {"outer_radius": 0.4}, r"outer_radius must be a finite number > 0.5 \(inner_radius"),
+        ("soccer", {"half_x": -1.2}, r"half_x must be a finite number > 0, got -1.2"),
+        ("soccer", {"kickoff_gap": 1.2}, r"kickoff_gap must be a finite number >= 0 and < 1.2"),
+        ("soccer", {"goal_weight": float("nan")}, r"goal_weight must be a finite number, got nan"),
     ],
 )
 def test_invalid_config_is_a_value_error(scene, overrides, message):
@@ -213,25 +232,45 @@ def test_coverage_reward_is_scipy_optimal_assignment(warm_start):
     assert set(carry) == ({"assign_duals", "assign_warm"} if warm_start else set())
 
 
+def ring_by_hand(centre, radius: float, m: int) -> np.ndarray:
+    """[m, 2] a ring's targets as SPEC.md draws them, for m = 5 or 10 agents: the regular pentagon of
+    circumradius ``radius`` centred on ``centre``, one vertex straight up (+y); its 5 vertices, then (m = 10)
+    its 5 edge midpoints."""
+    up = np.deg2rad(90.0 + 72.0 * np.arange(5))  # the vertices, 72 degrees apart from +y
+    vertices = np.asarray(centre, np.float64) + radius * np.stack([np.cos(up), np.sin(up)], axis=-1)
+    if m == 5:
+        return vertices
+    assert m == 10
+    return np.concatenate([vertices, (vertices + np.roll(vertices, -1, axis=0)) / 2])
+
+
+def rings_by_hand(centre, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """(inner, outer) targets: the SPEC's circumradii 0.5 and 1.0."""
+    return ring_by_hand(centre, 0.5, m), ring_by_hand(centre, 1.0, m)
+
+
 def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
-    env = swarm_mjx.make("formation", n_agents=10)
-    centre = jnp.array([0.2, -0.3])
-    inner, outer = env.targets(centre)
-    pos = np.concatenate([np.asarray(outer)[::-1], np.asarray(inner)])  # any order: assignment decides
+    env = swarm_mjx.make("formation", n_agents=20)
+    centre = np.array([0.2, -0.3])
+    inner, outer = rings_by_hand(centre, 10)
+    pos = np.concatenate([outer[::-1], inner])  # any order: the rings and the assignment decide
     task = first_step_task(env)
     terms, done, metrics = task(*[snap_of(env, pos, centre[None])] * 2)
     assert bool(done) and metrics["success"] == 1.0
     np.testing.assert_allclose(terms["formation"], 0.0, atol=1e-5)
-    pos[0] += np.array([0.0, 0.15])
-    terms, done, _ = task(*[snap_of(env, pos, centre[None])] * 2)
-    assert not bool(done)
-    np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
+    for ring in (0, 10):  # an outer agent, then an inner one, 0.15 off its target
+        missed = pos.copy()
+        missed[ring] += np.array([0.0, 0.15])
+        terms, done, metrics = task(*[snap_of(env, missed, centre[None])] * 2)
+        assert not bool(done) and metrics["success"] == 0.0
+        np.testing.assert_allclose(terms["formation"], formation_oracle(env, missed, centre), rtol=1e-5)
+        np.testing.assert_allclose(terms["formation"], -0.15 / 20, rtol=1e-4)
 
 
 def formation_oracle(env, pos, centre) -> float:
     """The formation reward by hand: split by distance to the landmark, then scipy within each team."""
-    inner, outer = env.targets(jnp.asarray(centre))
     m = env.n_agents // 2
+    inner, outer = rings_by_hand(centre, m)
     order = np.argsort(np.linalg.norm(pos - np.asarray(centre), axis=-1), kind="stable")
     cost = 0.0
     for idx, tgt in ((order[:m], inner), (order[m:], outer)):
@@ -257,13 +296,18 @@ def test_formation_warm_start_along_a_trajectory():
         np.testing.assert_allclose(terms["formation"], formation_oracle(env, pos, centre), rtol=1e-5)
 
 
-def test_pentagon_targets_for_ten():
-    env = swarm_mjx.make("formation", n_agents=20)
-    inner, _ = env.targets(jnp.zeros(2))
-    inner = np.asarray(inner)
-    np.testing.assert_allclose(inner[0], [0.0, 0.5], atol=1e-6)  # a vertex pointing +y
-    np.testing.assert_allclose(np.linalg.norm(inner[0::2], axis=-1), 0.5, atol=1e-6)  # vertices
-    np.testing.assert_allclose(inner[1], (inner[0] + inner[2]) / 2, atol=1e-6)  # edge midpoints
+@pytest.mark.parametrize("n_agents", [10, 20])
+def test_pentagon_targets_match_the_spec(n_agents):
+    """Both rings' targets, as sets, are the hand-built pentagons' points (vertices; for 10 a ring, midpoints too)."""
+    env = swarm_mjx.make("formation", n_agents=n_agents)
+    centre = np.array([-0.1, 0.4])
+    for got, want in zip(env.targets(jnp.asarray(centre)), rings_by_hand(centre, n_agents // 2), strict=True):
+        got = np.asarray(got)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got[0], want[0], atol=1e-6)  # the +y vertex first
+        gap = np.linalg.norm(got[:, None] - want[None], axis=-1)
+        r, c = linear_sum_assignment(gap)
+        np.testing.assert_allclose(gap[r, c], 0.0, atol=1e-6)
 
 
 def test_soccer_goal_scores_and_near_miss_does_not():
@@ -305,6 +349,19 @@ def test_wrong_action_shape_or_dtype(scene):
         env.step(state, jnp.array([0, 1, 7, 0], jnp.int32))
 
 
+def test_list_action_and_foreign_state_are_clear_errors():
+    env, reset, step = jitted("coverage")
+    state = reset(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match=r"expected int32 actions of shape \(4,\) as a jax or numpy array, got a list"):
+        env.step(state, [0, 1, 2, 3])
+    other = jitted("coverage", n_agents=5)[1](jax.random.PRNGKey(0))  # a state of a 5-agent env
+    batch = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    for wrong in (other, batch):
+        for stepper in (step, env.step):
+            with pytest.raises(ValueError, match=r"coverage \(n_agents=4\): the state does not come from this env"):
+                stepper(wrong, jnp.zeros(4, jnp.int32))
+
+
 def test_continuous_clipping_and_nan():
     env = swarm_mjx.make("coverage", n_agents=3, continuous_actions=True)
     assert env.num_actions == 2
@@ -314,6 +371,11 @@ def test_continuous_clipping_and_nan():
     np.testing.assert_array_equal(step(state, big).data.qpos, step(state, jnp.clip(big, -1, 1)).data.qpos)
     with pytest.raises(ValueError, match="finite"):
         env.step(state, big.at[0, 0].set(jnp.nan))
+    # A finite float64 beyond float32 would reach the physics as inf: named, not called NaN.
+    huge = np.asarray(big, np.float64)
+    huge[1, 0] = 1e300
+    with pytest.raises(ValueError, match=r"finite float32 values.*\['agent_1'\] got \[\[1e\+300, 0\.2"):
+        env.step(state, huge)
     # Under jit a NaN cannot raise: it zeroes every control and is flagged.
     out = step(state, big.at[0, 0].set(jnp.nan))
     assert out.metrics["invalid_action"] == 1.0
@@ -330,6 +392,36 @@ def test_nan_state_ends_episode_with_masked_reward(scene):
     assert bool(out.terminated) and out.metrics["unstable"] == 1.0
     np.testing.assert_array_equal(out.reward, 0.0)
     assert np.all(np.isfinite(out.obs.self)) and np.all(np.isfinite(out.obs.entities))
+
+
+@pytest.mark.parametrize("backend", ["mjx", "cpu"])
+def test_far_position_ends_episode_with_finite_step(scene, backend):
+    """A huge but finite position (1e6, under CPU MuJoCo's own 1e10 check; 1e20, where squared distances
+    overflow float32 and the reward turned -inf) ends the episode: reward masked, observations finite and
+    within reach of the arena (its half-size plus one control step at 50 m/s). 3 m out of an open arena (no
+    walls to fling the agent back) is left alone."""
+    env, reset, step = jitted(scene)
+    cpu = CpuEnv(env) if backend == "cpu" else None
+    reach = {"coverage": 1.0, "formation": 1.0, "soccer": 1.2}[scene] + 50.0 * 0.1
+    stop = np.zeros(env.n_agents, np.int32)
+    cases = [(1e6, True), (1e20, True), (-1e20, True)] + ([(3.0, False)] if scene != "soccer" else [])
+    for x, flagged in cases:
+        state = reset(jax.random.PRNGKey(0))
+        qpos = np.array(state.data.qpos)
+        qpos[env._agent_qpos[0, 0]] = x
+        if cpu is None:
+            out = step(state.replace(data=state.data.replace(qpos=jnp.asarray(qpos))), jnp.asarray(stop))
+        else:
+            cpu.reset(jax.random.PRNGKey(0))
+            cpu.set_state(qpos, np.zeros(env.mj_model.nv))
+            out = cpu.step(stop)
+        assert float(out.metrics["unstable"]) == float(flagged), x
+        assert bool(out.terminated) == flagged, x
+        for leaf in (out.obs.self, out.obs.entities, out.reward, *out.metrics.values()):
+            assert np.all(np.isfinite(leaf)), x
+        if flagged:
+            np.testing.assert_array_equal(out.reward, 0.0)
+            assert np.abs(out.obs.self[:, :2]).max() <= reach, x
 
 
 def batch_rollout(env, steps: int, num_envs: int = 3) -> list:

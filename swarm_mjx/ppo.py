@@ -55,6 +55,11 @@ class PPOConfig:
     fraction of the envs (the ones whose episode ended; a step where more ended computes all). 1.0: the
     network runs on every env's final observation, a second forward per step."""
 
+    stagger_episodes: bool = True
+    """Start each env's first episode at a random step of its time limit (a shorter first episode), so
+    that rollouts see every phase of an episode from the first update on. False: all envs start together
+    (every ``episode_length`` steps they all reset at once, and a rollout's rewards depend on its phase)."""
+
     @property
     def final_value_capacity(self) -> int:
         return max(1, math.ceil(self.final_value_fraction * self.num_envs))
@@ -321,6 +326,12 @@ def make_train(config: PPOConfig, env, network: nn.Module, updates_per_call: int
     def init(key) -> RunnerState:
         k_env, k_net, key = jax.random.split(key, 3)
         env_state = benv.reset(k_env)
+        if config.stagger_episodes:
+            # Each env's first episode starts at a random step of the time limit, so that episode phases
+            # are spread out from the first update on (not all envs resetting together every 50 steps).
+            k_env, k_step = jax.random.split(k_env)
+            step0 = jax.random.randint(k_step, (config.num_envs,), 0, env.config.episode_length, jnp.int32)
+            env_state = env_state.replace(info={**env_state.info, "step": step0})
         one_obs = jax.tree.map(lambda x: x[0], env_state.obs)
         params = network.init(k_net, one_obs)
         return RunnerState(params, optimizer.init(params), env_state, key, jnp.zeros((), jnp.int32))

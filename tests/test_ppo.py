@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -177,7 +179,7 @@ def test_rollout_next_value_is_the_value_of_the_final_observation(capacity):
     """One forward per step: ``next_value`` is V(final_obs) at every step, whether it comes from the next
     step's forward (episode goes on), the compacted evaluation of the done envs, or the full fallback."""
     env = swarm_mjx.make("coverage", n_agents=3, episode_length=3)  # episodes end inside the rollout
-    cfg = ppo.PPOConfig(num_envs=8, num_steps=7, num_minibatches=2, total_steps=8 * 7)
+    cfg = ppo.PPOConfig(num_envs=8, num_steps=7, num_minibatches=2, total_steps=8 * 7, stagger_episodes=False)
     net = make_network("sparse", hidden=32)
     tr = ppo.make_train(cfg, env, net)
     runner = tr.init(jax.random.PRNGKey(0))
@@ -196,3 +198,18 @@ def test_rollout_next_value_is_the_value_of_the_final_observation(capacity):
     final_obs = states.info["final_obs"]
     expected = jax.jit(jax.vmap(jax.vmap(lambda o: net.apply(runner.params, o)[1])))(final_obs)
     np.testing.assert_allclose(traj.next_value, expected, rtol=1e-5, atol=1e-6)
+
+
+def test_training_starts_with_episode_phases_spread():
+    env = swarm_mjx.make("coverage", n_agents=3)
+    cfg = ppo.PPOConfig(num_envs=64, num_steps=8, num_minibatches=2, total_steps=64 * 8)
+    steps = {
+        stagger: np.asarray(
+            ppo.make_train(dataclasses.replace(cfg, stagger_episodes=stagger), env, make_network("dense", hidden=16))
+            .init(jax.random.PRNGKey(0))
+            .env_state.info["step"]
+        )
+        for stagger in (True, False)
+    }
+    assert (steps[False] == 0).all()
+    assert len(set(steps[True])) > 20 and 0 <= steps[True].min() and steps[True].max() < env.config.episode_length

@@ -6,11 +6,23 @@ spec here, so the MJCF files hold the structure and the config holds the values.
 
 from __future__ import annotations
 
+import importlib.resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 
 import mujoco
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
+
+def _assets() -> Traversable:
+    """The MJCF parts: the package data ``swarm_mjx.assets`` of an install (mapped from the top-level
+    ``assets/``), or that top-level folder itself when a source checkout is on ``sys.path``."""
+    try:
+        return importlib.resources.files("swarm_mjx.assets")
+    except ModuleNotFoundError:  # a source checkout: swarm_mjx.assets exists only once installed
+        return Path(__file__).resolve().parents[2] / "assets"
+
+
+ASSETS = _assets()
 
 
 def load_part(name: str, scene: str) -> mujoco.MjSpec:
@@ -18,8 +30,8 @@ def load_part(name: str, scene: str) -> mujoco.MjSpec:
     path = ASSETS / f"{name}.xml"
     if not path.is_file():
         raise FileNotFoundError(f"scene {scene!r}: MJCF part {name!r} not found at {path}")
-    try:
-        return mujoco.MjSpec.from_file(str(path))
+    try:  # from the text: package data need not be a file on disk; the parts reference no other files
+        return mujoco.MjSpec.from_string(path.read_text())
     except ValueError as err:  # MuJoCo's parser errors arrive as ValueError
         raise ValueError(f"scene {scene!r}: cannot parse MJCF {path}: {err}") from err
 

@@ -45,7 +45,7 @@ def _memory(compiled, batch: int) -> dict:
         m = compiled.memory_analysis()
         total = m.argument_size_in_bytes + m.temp_size_in_bytes + m.output_size_in_bytes
         return {"bytes_per_env": total / batch, "total_gb": total / 1e9}
-    except Exception:  # noqa: BLE001 -- not every backend reports it
+    except Exception:
         return {"bytes_per_env": None, "total_gb": None}
 
 

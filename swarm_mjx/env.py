@@ -143,6 +143,11 @@ class SwarmEnv:
 
     name: str = "base"
     Config: type[EnvConfig] = EnvConfig
+    outcomes: dict[str, str] = {"success": "success_rate"}
+    """The 0/1 metrics that end an episode with an outcome, each with the name of its rate in evaluation;
+    a game between teams lists one per team, in team order (the wins of team 0, then team 1)."""
+    no_outcome: str | None = None
+    """The name of the rate of episodes that end with none of ``outcomes`` (soccer: "draw"); None: unreported."""
     has_ball: bool = False
     ball_radius: float = 0.0
     walls: contact.Walls | None = None
@@ -197,7 +202,7 @@ class SwarmEnv:
 
     def _lookup_ids(self) -> None:
         m = self.mj_model
-        jnt = lambda name: m.joint(name)  # noqa: E731
+        jnt = lambda name: m.joint(name)
         self._agent_qpos = np.array(
             [[jnt(f"{a}/{ax}").qposadr[0] for ax in "xy"] for a in self.agent_names], dtype=np.int32
         )
@@ -240,6 +245,22 @@ class SwarmEnv:
     def team(self) -> np.ndarray:
         """[N] int32 team ids (zeros for the cooperative scenes)."""
         return np.zeros(self.config.n_agents, dtype=np.int32)
+
+    @property
+    def num_teams(self) -> int:
+        return len(np.unique(self.team))
+
+    @property
+    def first_team(self) -> np.ndarray:
+        """[N] bool, team 0: the side rewards are logged from (soccer's are zero-sum: a mean over both is 0)."""
+        return np.asarray(self.team) == 0
+
+    def agent_groups(self, final_pos) -> tuple[np.ndarray, list[int]]:
+        """Agents grouped for plots: (an order [N] of the agents, the group boundaries in that order).
+        By team here; a scene whose groups form during the episode uses ``final_pos`` [N, 2]."""
+        team = np.asarray(self.team)
+        order = np.argsort(team, kind="stable")
+        return order, [int(b) + 1 for b in np.flatnonzero(np.diff(team[order]))]
 
     def initial(self, key: jax.Array) -> tuple[jax.Array, jax.Array]:
         """Initial ``qpos`` [nq] and ``mocap_pos`` [nmocap, 3] from a key; shared by both backends."""
@@ -411,14 +432,12 @@ class SwarmEnv:
         finite = jnp.all(jnp.array([jnp.all(jnp.isfinite(x)) for x in cur]))
         speed_ok = jnp.all(jnp.abs(cur.vel) < MAX_SPEED) & jnp.all(jnp.abs(cur.ball_vel) < MAX_SPEED)
         unstable = ~(finite & speed_ok) | jnp.asarray(fault)
-        clean = lambda s: Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))  # noqa: E731
+        clean = lambda s: Snapshot(*(jnp.nan_to_num(x, posinf=0.0, neginf=0.0) for x in s))
         prev, cur = clean(prev), clean(cur)
         carry = {k: info[k] for k in self._task_carry0()}
         terms, done, metrics, carry = self._task(prev, cur, carry)
         reward = sum(terms.values())
-        # Logged from team 0's side: soccer's terms are zero-sum, so a mean over everyone is always 0.
-        first_team = np.asarray(self.team) == 0
-        metrics = {**metrics, **{f"reward/{k}": jnp.mean(v[first_team]) for k, v in terms.items()}}
+        metrics = {**metrics, **{f"reward/{k}": jnp.mean(v[self.first_team]) for k, v in terms.items()}}
         metrics["unstable"] = unstable.astype(jnp.float32)
         metrics["invalid_action"] = jnp.asarray(invalid).astype(jnp.float32)
         terminated = done | unstable

@@ -1,4 +1,4 @@
-"""Greedy evaluation: success rate and reward per step (coverage, formation), the soccer cross-play table."""
+"""Greedy evaluation: the scene's outcome rates and reward per step, and the cross-play table of a team game."""
 
 from __future__ import annotations
 
@@ -9,78 +9,50 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swarm_mjx import wrappers
+from swarm_mjx import acting
 
 
-def greedy_policy(network, params):
-    """``policy(obs, key) -> (actions [..., N], comm_graph [..., N, N])`` for ``render.rollout``."""
-
-    def policy(obs, key):
-        del key
-        batch_dims = obs.self.ndim - 2
-        fn = lambda o: network.apply(params, o)  # noqa: E731
-        for _ in range(batch_dims):
-            fn = jax.vmap(fn)
-        logits, _, aux = fn(obs)
-        return jnp.argmax(logits, axis=-1).astype(jnp.int32), aux["comm_graph"]
-
-    return policy
-
-
-def _episodes(env, act, key, num_episodes: int):
+def _episodes(env, act, key, num_episodes: int) -> dict[str, Any]:
     """Run ``num_episodes`` envs, one episode each (no auto-reset), with ``act(obs, key) -> actions``.
 
-    Returns per-step records [T, E] of reward mean over agents (red's side in soccer), alive mask and
-    metrics, plus the stacked attention where ``act`` returns one.
+    Returns per-step records [T, E] of reward mean over team 0's agents (soccer's rewards are zero-sum),
+    alive mask and metrics, plus the attention and positions [T, E, N, ...] where ``act`` returns one.
     """
-    batched = wrappers.batch(env, num_episodes, auto_reset=False)
-    first = np.asarray(env.team) == 0
+    roll = acting.rollout(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
+    return {
+        "reward": roll.reward[..., env.first_team].mean(-1),
+        "alive": roll.alive,
+        "metrics": roll.metrics,
+        "attention": roll.attention,
+        "pos": roll.pos,
+    }
 
-    def one(carry, k):
-        state, alive = carry
-        out = act(state.obs, k)
-        actions, attention = out if isinstance(out, tuple) else (out, None)
-        nxt = batched.step(state, actions)
-        rec = {
-            "reward": nxt.reward[:, first].mean(-1),
-            "alive": alive,
-            "metrics": nxt.metrics,
-            "attention": attention,
-            "pos": state.obs.self[..., :2],
-        }
-        return (nxt, alive & ~(nxt.terminated | nxt.truncated)), rec
 
-    @jax.jit
-    def run(key):
-        k0, k1 = jax.random.split(key)
-        state = batched.reset(k0)
-        alive = jnp.ones(num_episodes, bool)
-        return jax.lax.scan(one, (state, alive), jax.random.split(k1, env.config.episode_length))[1]
-
-    return jax.device_get(run(key))
+def _ended(rec: dict, metric: str) -> np.ndarray:
+    """[E] 1.0 where ``metric`` (a 0/1 outcome) happened while the episode lived."""
+    return (rec["metrics"][metric] * rec["alive"]).max(0)
 
 
 def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any]:
     """Greedy evaluation over ``num_episodes`` episodes.
 
-    Returns ``success_rate`` (coverage, formation), ``goal_red`` / ``goal_blue`` / ``draw`` rates (soccer,
-    one network playing both sides), ``reward_per_step`` (mean over the steps each episode lived),
+    Returns each of the scene's ``outcomes`` as a rate under its evaluation name (coverage, formation:
+    ``success_rate``; soccer, one network playing both sides: ``goal_red``, ``goal_blue`` and the
+    scene's ``no_outcome``, ``draw``), ``reward_per_step`` (mean over the steps each episode lived),
     ``episode_length``, ``attention``: the mean communication graph [N, N] of episode 0, and ``final_pos``
     [N, 2]: that episode's last agent positions (to group agents in plots).
     """
-    rec = _episodes(env, greedy_policy(network, params), key, num_episodes)
+    rec = _episodes(env, acting.greedy_policy(network, params), key, num_episodes)
     alive = rec["alive"].astype(np.float64)  # [T, E]
-    ended = lambda k: (rec["metrics"][k] * alive).max(0)  # noqa: E731  [E] did it happen while alive
     out: dict[str, Any] = {
         "episodes": num_episodes,
         "reward_per_step": float((rec["reward"] * alive).sum() / alive.sum()),
         "episode_length": float(alive.sum(0).mean()),
     }
-    if "success" in rec["metrics"]:
-        out["success_rate"] = float(ended("success").mean())
-    if "goal_red" in rec["metrics"]:
-        red, blue = ended("goal_red"), ended("goal_blue")
-        out.update(goal_red=float(red.mean()), goal_blue=float(blue.mean()), draw=float((1 - red - blue).mean()))
+    ended = {name: _ended(rec, metric) for metric, name in env.outcomes.items()}
+    out.update({name: float(e.mean()) for name, e in ended.items()})
+    if env.no_outcome is not None:
+        out[env.no_outcome] = float((1 - sum(ended.values())).mean())
     att, live0 = rec["attention"][:, 0], rec["alive"][:, 0]
     out["attention"] = att[live0].mean(0)  # [N, N], episode 0
     out["final_pos"] = rec["pos"][int(live0.sum()) - 1, 0]  # [N, 2], for grouping agents in plots
@@ -88,12 +60,13 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
 
 
 def play_match(env, red, blue, key, episodes: int = 50) -> tuple[int, int, int]:
-    """Soccer: red agents act with ``red = (network, params)``, blue with ``blue``; greedy.
-
-    Returns (red wins, blue wins, draws) over ``episodes`` episodes.
-    """
-    is_red = jnp.asarray(np.asarray(env.team) == 0)
-    p_red, p_blue = greedy_policy(*red), greedy_policy(*blue)
+    """A game of two teams (soccer): team 0 (red) acts with ``red = (network, params)``, team 1 (blue) with
+    ``blue``; greedy. Returns (red wins, blue wins, draws) over ``episodes`` episodes, the wins being the
+    scene's ``outcomes`` in team order."""
+    if env.num_teams != 2 or len(env.outcomes) != 2:
+        raise ValueError(f"cross-play needs a scene of two teams with an outcome each; {env.name} is not one")
+    is_red = jnp.asarray(env.first_team)
+    p_red, p_blue = acting.greedy_policy(*red), acting.greedy_policy(*blue)
 
     def act(obs, k):
         a_red, _ = p_red(obs, k)
@@ -101,9 +74,7 @@ def play_match(env, red, blue, key, episodes: int = 50) -> tuple[int, int, int]:
         return jnp.where(is_red, a_red, a_blue)
 
     rec = _episodes(env, act, key, episodes)
-    alive = rec["alive"]
-    red_w = int((rec["metrics"]["goal_red"] * alive).max(0).sum())
-    blue_w = int((rec["metrics"]["goal_blue"] * alive).max(0).sum())
+    red_w, blue_w = (int(_ended(rec, metric).sum()) for metric in env.outcomes)
     return red_w, blue_w, episodes - red_w - blue_w
 
 

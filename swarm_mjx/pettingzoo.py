@@ -64,6 +64,7 @@ import numpy as np
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from swarm_mjx.acting import flat_obs
 from swarm_mjx.cpu import CpuEnv
 from swarm_mjx.env import NUM_DISCRETE_ACTIONS, Obs
 from swarm_mjx.registry import make
@@ -73,10 +74,8 @@ _SEED_LIMIT = 2**32  # jax.random.PRNGKey keeps 32 bits without x64: larger seed
 
 
 def flatten_obs(obs: Obs) -> np.ndarray:
-    """The per-agent flat observations [N, 4 + M * F] float32: ``self`` [N, 4] then ``entities`` [N, M, F]."""
-    own = np.asarray(obs.self, np.float32)
-    entities = np.asarray(obs.entities, np.float32)
-    return np.concatenate([own, entities.reshape(entities.shape[0], -1)], axis=-1)
+    """The per-agent flat observations [N, 4 + M * F] float32 (``swarm_mjx.acting.flat_obs``) on the host."""
+    return np.asarray(flat_obs(obs))
 
 
 class SwarmParallelEnv(ParallelEnv):

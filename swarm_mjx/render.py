@@ -22,16 +22,17 @@ import platform
 import shutil
 import sys
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from swarm_mjx import wrappers
+import swarm_mjx
+from swarm_mjx import acting, restore
+from swarm_mjx.acting import Policy, Rollout, rollout  # the one rollout loop, under its name here as before
 
 # Debian packages that provide each headless GL backend.
 GL_PACKAGES = {"osmesa": "libosmesa6", "egl": "libegl1", "glfw": "libglfw3"}
@@ -45,10 +46,6 @@ EDGE_HEIGHT = 0.01
 """Edges run this far above the floor: over landmarks and goals, under the agents' spheres."""
 EDGE_ALPHA = (0.3, 0.95)
 """Edge opacity at weight 0+ and 1. Below 1 on purpose: MuJoCo lights opaque lines (amber turns yellow)."""
-
-Policy = Callable[[Any, jax.Array], Any]
-"""``policy(obs, key) -> actions`` or ``-> (actions, attention)``: obs batched [B, ...]; actions [B, N]
-(int32) or [B, N, 2] (float32); attention [B, N, N], row i the weights agent i puts on each agent."""
 
 
 # ----- GL backend ---------------------------------------------------------------------------------
@@ -91,7 +88,7 @@ def _bind_gl_context() -> None:
 def _describe(err: BaseException) -> str:
     try:  # PyOpenGL's EGLError can fail to turn itself into a string
         text = str(err)
-    except Exception:  # noqa: BLE001
+    except Exception:
         text = ""
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
@@ -130,20 +127,6 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int, max_geom: int 
 
 
 # ----- rollouts -----------------------------------------------------------------------------------
-class Rollout(NamedTuple):
-    """A batched rollout as host arrays, one entry per control step t (frame t shows the state that
-    action t was taken in; ``reward`` etc. are that action's outcome)."""
-
-    qpos: np.ndarray  # [T, B, nq]
-    mocap_pos: np.ndarray  # [T, B, nmocap, 3]
-    episode_step: np.ndarray  # [T, B] int32, steps already taken in the episode at frame t
-    reward: np.ndarray  # [T, B, N]
-    terminated: np.ndarray  # [T, B] bool
-    truncated: np.ndarray  # [T, B] bool
-    metrics: dict[str, np.ndarray]  # each [T, B]
-    attention: np.ndarray | None  # [T, B, N, N], when the policy returns it
-
-
 def random_policy(env, graph: str = "none") -> Policy:
     """Uniformly random actions. ``graph="adjacency"`` also returns the allowed-neighbour graph
     (``obs.adjacency``, self excluded, each row normalised) as attention, to draw it."""
@@ -166,42 +149,6 @@ def random_policy(env, graph: str = "none") -> Policy:
     return policy
 
 
-def rollout(env, policy: Policy, key: jax.Array, steps: int, num_envs: int = 1) -> Rollout:
-    """Run ``policy`` for ``steps`` control steps in ``num_envs`` auto-resetting copies of ``env``.
-
-    The loop is one jitted ``lax.scan``, so ``policy`` must be traceable. Returns host arrays [T, B, ...]
-    (``select_env`` picks one env).
-    """
-    if steps < 1:
-        raise ValueError(f"steps must be >= 1, got {steps}")
-    batched = wrappers.batch(env, num_envs)
-
-    def one(state, key):
-        out = policy(state.obs, key)
-        actions, attention = out if isinstance(out, tuple) else (out, None)
-        nxt = batched.step(state, actions)
-        rec = {
-            "qpos": state.data.qpos,
-            "mocap_pos": state.data.mocap_pos,
-            "episode_step": state.info["step"],
-            "reward": nxt.reward,
-            "terminated": nxt.terminated,
-            "truncated": nxt.truncated,
-            "metrics": nxt.metrics,
-            "attention": attention,
-        }
-        return nxt, rec
-
-    @jax.jit
-    def run(key):
-        k_reset, k_steps = jax.random.split(key)
-        state = batched.reset(k_reset)
-        _, recs = jax.lax.scan(one, state, jax.random.split(k_steps, steps))
-        return recs
-
-    return Rollout(**jax.device_get(run(key)))  # numpy arrays; attention stays None without one
-
-
 def select_env(tree, env_index: int):
     """Pick env ``env_index`` from batched arrays [T, B, ...] (any pytree of them) → [T, ...]."""
 
@@ -215,22 +162,21 @@ def select_env(tree, env_index: int):
 
 
 def captions_for(env, roll: Rollout, env_index: int = 0) -> list[str]:
-    """One caption per frame of env ``env_index``: episode and step, reward, and the score so far (soccer)
-    or the successful episodes so far (coverage, formation). Soccer's reward is red's (blue's is minus it)."""
+    """One caption per frame of env ``env_index``: episode and step, reward (team 0's in a team game, whose
+    rewards are zero-sum), and the tally of the scene's outcomes so far (the score, or the successes)."""
     step = roll.episode_step[:, env_index]
     reward = roll.reward[:, env_index]  # [T, N]
-    red_agents = np.asarray(env.team) == 0
-    soccer = "goal_red" in roll.metrics
-    done = {k: roll.metrics[k][:, env_index] > 0 for k in ("goal_red", "goal_blue", "success") if k in roll.metrics}
-    out, episode, tally = [], 0, {k: 0 for k in done}
+    done = {name: roll.metrics[metric][:, env_index] > 0 for metric, name in env.outcomes.items()}
+    teams = env.num_teams > 1
+    out, episode, tally = [], 0, dict.fromkeys(done, 0)
     for t in range(len(step)):
         episode += int(t > 0 and step[t] == 0)
         head = f"{env.name} ep {episode} step {step[t]}"
-        if soccer:
-            score = f"red {tally['goal_red']} - {tally['goal_blue']} blue"
-            out.append(f"{head}  r_red {reward[t][red_agents].mean():+.3f}  {score}")
+        score = "  ".join(f"{name} {count}" for name, count in tally.items())
+        if teams:
+            out.append(f"{head}  r_team0 {reward[t][env.first_team].mean():+.3f}  {score}")
         else:
-            out.append(f"{head}  reward {reward[t].mean():+.3f}  successes {tally.get('success', 0)}")
+            out.append(f"{head}  reward {reward[t].mean():+.3f}  {score}")
         for k, flags in done.items():  # frame t shows the state before action t: count its outcome after
             tally[k] += int(flags[t])
     return out
@@ -407,19 +353,15 @@ def load_policy(run_dir: Path):
 
     The run's own config builds the env, so the scene and its size come from the run, not the flags.
     """
-    from swarm_mjx import evaluate, train  # the trainer sits above this module; import on demand
-
-    env, net, params, _ = train.load_run(run_dir)
-    return env, evaluate.greedy_policy(net, params)
+    env, net, params, _ = restore.load_run(run_dir)
+    return env, acting.greedy_policy(net, params)
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
-    import swarm_mjx
-
     p = argparse.ArgumentParser(
         prog="python -m swarm_mjx.render", description="Render a rollout of a swarm scene to MP4 (headless)."
     )
-    p.add_argument("--scene", default="coverage", choices=swarm_mjx.SCENES)
+    p.add_argument("--scene", default="coverage", choices=swarm_mjx.scene_names())
     p.add_argument("--steps", type=int, default=50, help="control steps, one frame each")
     p.add_argument("--out", type=Path, default=Path("rollout.mp4"))
     p.add_argument("--n-agents", type=int, default=None, help="default: the scene's own")

@@ -1,6 +1,6 @@
 """Run folders: config, metrics, checkpoints and plots.
 
-A run folder holds ``config.json`` (the resolved settings), ``metrics.jsonl`` (one line per update),
+A run folder holds ``config.json`` (the config tree, ``swarm_mjx.config``), ``metrics.jsonl`` (one line per update),
 ``tb/`` (TensorBoard events), ``checkpoints/`` (orbax: atomic, the latest two kept), and at the end
 ``learning_curve.png``, ``attention.png``, ``eval.json`` and ``rollout.mp4``. Nothing here unpickles:
 checkpoints are arrays restored into a template built from the config, and the config is JSON.
@@ -100,6 +100,12 @@ class Checkpoints:
         options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
         self._mngr = ocp.CheckpointManager(self.dir, options=options)
 
+    @staticmethod
+    def has_any(run_dir: Path) -> bool:
+        """Whether ``run_dir/checkpoints`` holds a saved step (readable or not), without opening it."""
+        folder = run_dir / "checkpoints"
+        return folder.is_dir() and any(p.is_dir() and p.name.isdigit() for p in folder.iterdir())
+
     def latest(self) -> int | None:
         return self._mngr.latest_step()
 
@@ -107,29 +113,64 @@ class Checkpoints:
         chex.assert_tree_all_finite(_floats(tree))  # never checkpoint NaN parameters
         self._mngr.save(step, args=ocp.args.StandardSave(_by_path(tree)))
 
+    def steps(self) -> list[int]:
+        """The saved steps, oldest first."""
+        return sorted(self._mngr.all_steps())
+
     def restore(self, template, step: int | None = None):
-        """Restore into the structure of ``template``; errors name the folder and what differs."""
+        """Restore into the structure of ``template``; errors name the folder and what is wrong."""
         step = self.latest() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {self.dir}")
+        folder = self.dir / str(step)
+        if not any(p.is_file() for p in folder.rglob("*")):
+            raise ValueError(f"checkpoint {folder} is empty (its save was cut short, or its files were removed)")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _by_path(template))
         try:
             flat = self._mngr.restore(step, args=ocp.args.StandardRestore(abstract))
-        except Exception as err:  # noqa: BLE001 -- orbax raises many types; all mean "does not match"
+        except Exception as err:
             raise ValueError(
-                f"checkpoint {self.dir / str(step)} does not match this run's configuration "
+                f"checkpoint {folder} does not match this run's configuration "
                 f"(shapes or structure differ, or the files are damaged): {type(err).__name__}: {err}"
             ) from err
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
         out = [flat.get(jax.tree_util.keystr(p), x) for p, x in leaves]
         return jax.tree_util.tree_unflatten(treedef, out)
 
-    def wait(self) -> None:
-        self._mngr.wait_until_finished()
+    def restore_newest(self, template) -> tuple[Any, int]:
+        """(tree, step) of the newest checkpoint that restores into ``template``.
+
+        Newer ones that do not are moved aside to ``checkpoints/<step>.unreadable`` (so the run can save
+        those steps again) and named on stdout; if none restores, ValueError lists why each failed.
+        """
+        failed: list[tuple[int, ValueError]] = []
+        for step in reversed(self.steps()):
+            try:
+                tree = self.restore(template, step)
+            except ValueError as err:
+                failed.append((step, err))
+                continue
+            for bad, err in failed:
+                aside = self.dir / f"{bad}.unreadable"
+                (self.dir / str(bad)).rename(aside)
+                print(f"checkpoint {bad} is unreadable ({err}); moved aside to {aside}", flush=True)
+            if failed:
+                self._mngr.reload()
+                print(f"resuming from the newest readable checkpoint, {step}", flush=True)
+            return tree, step
+        if not failed:
+            raise FileNotFoundError(f"no checkpoint in {self.dir}")
+        raise ValueError(f"no checkpoint in {self.dir} restores: " + "; ".join(str(err) for _, err in failed))
 
     def close(self) -> None:
         self._mngr.wait_until_finished()
         self._mngr.close()
+
+    def __enter__(self) -> Checkpoints:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def _by_path(tree) -> dict:
@@ -143,15 +184,15 @@ def _floats(tree):
 
 
 # ----- plots ---------------------------------------------------------------------------------------
-def plot_learning_curve(rows: list[dict], path: Path, title: str) -> None:
-    """Reward per step and success rate (or goals) against env steps; mean and spread over seeds."""
+def plot_learning_curve(rows: list[dict], path: Path, title: str, keys: tuple[str, ...]) -> None:
+    """The metrics ``keys`` (those the rows hold) against env steps; mean and spread over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     x = np.array([r["env_steps"] for r in rows])
-    keys = [k for k in ("reward_per_step", "episode/success", "episode/goal_red", "attention_sparsity") if k in rows[0]]
+    keys = [k for k in keys if k in rows[0]]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.5 * len(keys), 3.4), squeeze=False)
     for ax, k in zip(axes[0], keys, strict=True):
         y = np.array([[np.nan if v is None else v for v in np.atleast_1d(r[k])] for r in rows], float)

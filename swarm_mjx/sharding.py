@@ -42,7 +42,7 @@ def shard_runner(runner: RunnerState, mesh: Mesh, num_envs: int, batch_axis: int
         batched = np.ndim(x) > batch_axis and np.shape(x)[batch_axis] == num_envs
         return jax.device_put(x, split if batched else replicated)
 
-    put = lambda tree: jax.tree.map(lambda x: jax.device_put(x, replicated), tree)  # noqa: E731
+    put = lambda tree: jax.tree.map(lambda x: jax.device_put(x, replicated), tree)
     return RunnerState(
         params=put(runner.params),
         opt_state=put(runner.opt_state),

@@ -60,7 +60,7 @@ class AutoReset(Wrapper):
         done = nxt.terminated | nxt.truncated
         rng, sub = jax.random.split(state.info["rng"])
         fresh = self.env.reset(sub)
-        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)  # noqa: E731
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(done, x, y), a, b)
         ret = state.info["episode_return"] + nxt.reward
         info = {
             **pick({k: fresh.info[k] for k in own}, {k: nxt.info[k] for k in own}),

@@ -13,7 +13,8 @@ import pytest
 
 import swarm_mjx
 
-SMALL = {"coverage": {"n_agents": 4}, "formation": {"n_agents": 4}, "soccer": {"n_agents": 4}}
+SMALL = dict.fromkeys(swarm_mjx.SCENES, {"n_agents": 4})
+"""Each scene's test size, the same for all (soccer: 2 v 2; formation: two sub-teams of 2)."""
 
 
 @functools.cache

@@ -1,14 +1,20 @@
-"""The training CLI end to end (smoke preset, in a subprocess), resume, and rendering its checkpoint."""
+"""The training CLI end to end (smoke preset, in a subprocess), resume, and rendering its checkpoint; what the
+driver refuses (conflicting resume flags, a stale folder, bad sizes) before it writes anything."""
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
+
+from swarm_mjx import config, driver, restore, runs
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(ROOT)}
@@ -21,7 +27,10 @@ def _run(*args, timeout=600):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "soccer"
-    proc = _run("train/ppo_mjx.py", "--preset", "smoke", "--scene", "soccer", "--out", str(out))
+    # Two updates in one call: a resume to three must shorten its call rather than run to four.
+    proc = _run(
+        "train/ppo_mjx.py", "--preset", "smoke", "--scene", "soccer", "--updates-per-call", "2", "--out", str(out)
+    )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return out, proc.stdout
 
@@ -46,6 +55,84 @@ def test_resume_extends_the_run(smoke_run, tmp_path):
     assert "resumed" in proc.stdout
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in rows] == [1, 2, 3]
+    assert "3/3 updates" in proc.stdout and "4/3" not in proc.stdout
+    assert config.read(out / "config.json").learner.total_steps == 96
+
+
+def test_resume_refuses_flags_that_change_the_run(smoke_run, capsys):
+    out, _ = smoke_run
+    before = (out / "config.json").read_text()
+    assert driver.main("ppo", ["--resume", str(out), "--num-envs", "8", "--attention", "dense"]) == 2
+    err = capsys.readouterr().err
+    assert "--num-envs (the run has 4)" in err and "--attention (the run has 'sparse')" in err
+    assert "--total-steps" in err  # what may change
+    assert (out / "config.json").read_text() == before
+
+
+def test_new_run_refuses_a_folder_with_metrics_but_no_checkpoint(tmp_path, capsys):
+    out = tmp_path / "stale"
+    out.mkdir()
+    (out / "metrics.jsonl").write_text('{"update": 1}\n')
+    assert driver.main("ppo", ["--preset", "smoke", "--out", str(out)]) == 2
+    assert "metrics.jsonl of a run that saved no checkpoint" in capsys.readouterr().err
+    assert (out / "metrics.jsonl").read_text() == '{"update": 1}\n' and not (out / "config.json").exists()
+    assert driver.main("ppo", ["--resume", str(out)]) == 2  # no config.json: not a run folder
+    assert "not found" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "flags, field",
+    [
+        (["--num-envs", "0"], "num_envs"),
+        (["--num-envs", "-4"], "num_envs"),
+        (["--num-steps", "0"], "num_steps"),
+        (["--num-minibatches", "0"], "num_minibatches"),
+        (["--update-epochs", "0"], "update_epochs"),
+        (["--n-agents", "0"], "n_agents"),
+        (["--n-agents", "3"], "even n_agents"),  # soccer: two equal teams
+        (["--hidden", "0"], "hidden"),
+        (["--num-seeds", "0"], "num_seeds"),
+    ],
+)
+def test_sizes_are_validated_before_anything_is_written(tmp_path, capsys, flags, field):
+    out = tmp_path / "run"
+    assert driver.main("ppo", ["--preset", "smoke", "--out", str(out), *flags]) == 2
+    assert field in capsys.readouterr().err
+    assert not out.exists()
+
+
+def _state(run_dir: Path):
+    cfg = config.read(run_dir / "config.json")
+    _, learner = restore.build(cfg)
+    with runs.Checkpoints(run_dir) as ckpt:
+        return ckpt.restore_newest(restore.template(learner, cfg.run.num_seeds))
+
+
+def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
+    # 200 updates in calls of 10: long enough for the signal to land mid-run.
+    args = ["--preset", "smoke", "--total-steps", "6400", "--no-video", "--eval-episodes", "1"]
+    straight = _run("train/ppo_mjx.py", *args, "--out", str(tmp_path / "straight"))
+    assert straight.returncode == 0, straight.stderr[-3000:]
+
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "train/ppo_mjx.py", *args, "--out", str(killed)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:  # the first progress line: training has started
+        if "updates" in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    stdout, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 128 + signal.SIGTERM, stdout[-2000:]
+    assert "stopped at update" in stdout and "/200" in stdout
+
+    resumed = _run("train/ppo_mjx.py", "--resume", str(killed))
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    (a, step_a), (b, step_b) = _state(tmp_path / "straight"), _state(killed)
+    assert step_a == step_b == 200
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+    rows = runs.read_metrics(killed)
+    assert [r["update"] for r in rows] == list(range(1, 201))
 
 
 def test_render_a_trained_checkpoint(smoke_run, tmp_path):
@@ -66,6 +153,7 @@ def test_render_a_trained_checkpoint(smoke_run, tmp_path):
         str(video),
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Event loop is closed" not in proc.stderr  # the checkpoint manager was closed
     import mediapy
 
     from swarm_mjx import render

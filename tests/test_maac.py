@@ -15,8 +15,9 @@ import optax
 import pytest
 
 import swarm_mjx
-from swarm_mjx import evaluate, maac
+from swarm_mjx import evaluate, restore
 from swarm_mjx.env import Obs
+from swarm_mjx.learners import maac
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,9 +84,9 @@ def test_evaluation_interface_matches_ppo_network():
 
 
 def test_soccer_gets_the_team_relation():
-    cfg = maac.MAACConfig()
-    assert maac.make_network(swarm_mjx.make("soccer", n_agents=4), cfg).team_relation
-    assert not maac.make_network(swarm_mjx.make("coverage", n_agents=3), cfg).team_relation
+    net = maac.MAACNetwork()
+    assert net.build(swarm_mjx.make("soccer", n_agents=4)).team_relation
+    assert not net.build(swarm_mjx.make("coverage", n_agents=3)).team_relation
 
 
 def test_soft_target_update():
@@ -197,11 +198,9 @@ def test_learning_floor_coverage_3():
         buffer_size=20_000,
         batch_size=256,
         learning_starts=256,
-        policy_hidden=64,
-        critic_hidden=64,
         tau=5e-3,
     )
-    tr = maac.make_train(cfg, env, updates_per_call=100)
+    tr = maac.make_train(cfg, env, maac.MAACNetwork(policy_hidden=64, critic_hidden=64), updates_per_call=100)
     state = tr.init(jax.random.PRNGKey(0))
     for _ in range(cfg.num_updates // 100):
         state, metrics = tr.update(state)
@@ -233,7 +232,7 @@ def test_smoke_cli_writes_the_run_folder(smoke_run):
     for name in ("config.json", "metrics.jsonl", "learning_curve.png", "eval.json", "attention.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     config = json.loads((out / "config.json").read_text())
-    assert config["algo"] == "maac" and config["maac"]["buffer_size"] == 1000
+    assert config["algo"] == "maac" and config["learner"]["buffer_size"] == 1000
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in rows] == [1, 2, 3, 4]
     assert [r["env_steps"] for r in rows] == [20, 40, 60, 80]
@@ -247,7 +246,7 @@ def test_smoke_cli_writes_the_run_folder(smoke_run):
 
 
 def test_checkpoint_loads_for_evaluation(smoke_run):
-    env, net, params, settings = maac.load_run(smoke_run)
-    assert settings["algo"] == "maac" and env.n_agents == 4
+    env, net, params, cfg = restore.load_run(smoke_run)
+    assert cfg.algo == "maac" and env.n_agents == 4
     ev = evaluate.evaluate(env, net, params, jax.random.PRNGKey(0), 2)
     assert np.isfinite(ev["reward_per_step"])

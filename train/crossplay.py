@@ -14,12 +14,12 @@ from pathlib import Path
 
 import jax
 
-from swarm_mjx import evaluate, runs, train
+from swarm_mjx import evaluate, restore, runs
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", type=Path, help="soccer run folders")
+    p.add_argument("runs", nargs="+", type=Path, help="run folders of a two-team scene (soccer)")
     p.add_argument("--names", nargs="+", default=None, help="one per run (default: the attention type)")
     p.add_argument("--episodes", type=int, default=50)
     p.add_argument("--seed", type=int, default=0)
@@ -29,10 +29,10 @@ def main() -> None:
         p.error(f"--names needs one name per run ({len(args.runs)}), got {len(args.names)}")
     teams, env, sizes = {}, None, set()
     for i, run_dir in enumerate(args.runs):
-        env_i, net, params, settings = train.load_run(run_dir)
-        if settings["scene"] != "soccer":
-            p.error(f"{run_dir} is a {settings['scene']} run; cross-play needs soccer runs")
-        name = args.names[i] if args.names else settings["attention"]
+        env_i, net, params, cfg = restore.load_run(run_dir)
+        if env_i.num_teams != 2:
+            p.error(f"{run_dir} is a {cfg.env.scene} run; cross-play needs a scene of two teams (soccer)")
+        name = args.names[i] if args.names else cfg.network.label
         if name in teams:
             name = f"{name}-{run_dir.name}"
         teams[name] = (net, params)

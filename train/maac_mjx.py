@@ -10,11 +10,10 @@ checkpoints/, learning_curve.png, eval.json, attention.png, rollout.mp4); see do
 
 from __future__ import annotations
 
-import tyro
+import sys
 
-from swarm_mjx import render
-from swarm_mjx.maac import MAACArgs, run
+from swarm_mjx import driver, render
 
 if __name__ == "__main__":
     render.use_gl_backend()  # MUJOCO_GL: egl with a GPU, else osmesa (unless already set)
-    run(tyro.cli(MAACArgs, description=__doc__))
+    sys.exit(driver.main("maac", description=__doc__))

@@ -8,11 +8,10 @@ python train/ppo_mjx.py --resume runs/soccer-sparse-...     # continue from the 
 
 from __future__ import annotations
 
-import tyro
+import sys
 
-from swarm_mjx import render
-from swarm_mjx.train import TrainArgs, run
+from swarm_mjx import driver, render
 
 if __name__ == "__main__":
     render.use_gl_backend()  # MUJOCO_GL: egl with a GPU, else osmesa (unless already set)
-    run(tyro.cli(TrainArgs, description=__doc__))
+    sys.exit(driver.main("ppo", description=__doc__))

@@ -37,7 +37,7 @@ def solve_assignment(cost: jax.Array, carry: dict, unroll: int) -> tuple[jax.Arr
     """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]`` (one batched loop)
     and the carry for the next step: warm-started where ``carry`` holds duals (``assignment_carry0``),
     else cold (an empty carry stays empty)."""
-    solve = lambda c, v: assign.assignment_cost_warm(c, v, unroll)  # noqa: E731
+    solve = lambda c, v: assign.assignment_cost_warm(c, v, unroll)
     for _ in range(cost.ndim - 2):
         solve = jax.vmap(solve)
     if not carry:

@@ -90,10 +90,9 @@ class Formation(SwarmEnv):
         teams = jnp.stack([snap.pos[order[:m]], snap.pos[order[m:]]])  # [2, m, 2]
         return jnp.linalg.norm(teams[:, :, None, :] - jnp.stack([inner_t, outer_t])[:, None, :, :], axis=-1)
 
-    def assigned_distances(self, snap: Snapshot) -> jax.Array:
-        """[N] each agent's distance to its target, agents ordered by their distance to the landmark."""
-        # Both rings' solves in one batched loop (half the sequential trips of two solves).
-        return solve_assignment(self.ring_costs(snap), {}, self.config.assignment_unroll)[0].reshape(-1)
+    def agent_groups(self, final_pos) -> tuple[np.ndarray, list[int]]:
+        """Inner then outer team: the n/2 agents that ended nearest the centre first."""
+        return np.argsort(np.linalg.norm(np.asarray(final_pos), axis=-1), kind="stable"), [self.n_agents // 2]
 
     def _task_carry0(self):
         return assignment_carry0(self.config, (2, self.n_agents // 2))

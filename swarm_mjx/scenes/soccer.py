@@ -46,6 +46,8 @@ class SoccerConfig(EnvConfig):
 class Soccer(SwarmEnv):
     name = "soccer"
     Config = SoccerConfig
+    outcomes = {"goal_red": "goal_red", "goal_blue": "goal_blue"}
+    no_outcome = "draw"
     has_ball = True
 
     def _validate_scene(self) -> None:

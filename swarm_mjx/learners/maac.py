@@ -1,4 +1,4 @@
-"""MAAC, actor-attention-critic (Iqbal & Sha, 2019), in JAX: ``make_train(config, env) -> Trainer``.
+"""MAAC, actor-attention-critic (Iqbal & Sha, 2019), in JAX: ``make_train(config, env, network) -> Trainer``.
 
 Off-policy soft actor-critic with one centralised attention critic and decentralised categorical
 policies. Every agent shares the actor's and the critic's parameters (soccer: both teams too, by
@@ -30,19 +30,18 @@ pairs the adjacency forbids), so ``evaluate``, cross-play and the video treat it
 from __future__ import annotations
 
 import dataclasses
-from datetime import datetime
-from pathlib import Path
-from typing import Any, Literal, NamedTuple
+import functools
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
-import swarm_mjx
 from swarm_mjx import wrappers
+from swarm_mjx.acting import flat_obs
 from swarm_mjx.env import Obs
+from swarm_mjx.learners import base
 from swarm_mjx.nn import masked_softmax
 from swarm_mjx.ppo import episode_metrics
 
@@ -63,8 +62,9 @@ class MAACConfig:
     """Replay capacity in transitions; each holds every agent's (o, a, r, o') and the adjacency."""
     batch_size: int = 1024
     """Transitions per gradient step (each with all N agents)."""
-    learning_starts: int = 1024
-    """No gradient step until the buffer holds this many transitions (the original: one batch)."""
+    learning_starts: int | None = None
+    """No gradient step until the buffer holds this many transitions; None: one batch (the original's),
+    at most the buffer."""
     pi_lr: float = 1e-3
     q_lr: float = 1e-3
     tau: float = 1e-3
@@ -74,10 +74,6 @@ class MAACConfig:
     """The entropy temperature is alpha = 1 / reward_scale, against rewards standardised over the buffer."""
     normalize_rewards: bool = True
     """Standardise sampled rewards with the mean and std of every reward in the buffer (the original's)."""
-    policy_hidden: int = 128
-    critic_hidden: int = 128
-    attend_heads: int = 4
-    """Attention heads; each has critic_hidden / attend_heads dimensions (128 / 4 = 32)."""
     attention_reg: float = 1e-3
     """L2 penalty on the critic's (unscaled) attention logits, summed over heads."""
     policy_reg: float = 1e-3
@@ -92,6 +88,13 @@ class MAACConfig:
         return 1.0 / self.reward_scale
 
     @property
+    def warmup(self) -> int:
+        """Transitions in the buffer before the first gradient step (``learning_starts`` resolved)."""
+        if self.learning_starts is not None:
+            return self.learning_starts
+        return min(self.batch_size, self.buffer_size)
+
+    @property
     def steps_per_update(self) -> int:
         """Transitions collected per round (one row of metrics)."""
         return self.num_envs * self.rollout_steps
@@ -102,14 +105,48 @@ class MAACConfig:
         return max(1, self.total_steps // self.steps_per_update)
 
     def validate(self) -> None:
+        for name in ("num_envs", "rollout_steps", "gradient_steps", "total_steps", "buffer_size", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.learning_starts is not None and self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0 or None, got {self.learning_starts}")
         if self.steps_per_update > self.buffer_size:
             raise ValueError(
                 f"a round's num_envs * rollout_steps ({self.steps_per_update}) must fit the buffer ({self.buffer_size})"
             )
+
+
+@dataclasses.dataclass(frozen=True)
+class MAACNetwork:
+    """MAAC's actor and critic sizes (the original's: 128 wide, 4 heads)."""
+
+    label = "maac"
+    """The run's name for this network (run folders, plots, cross-play)."""
+
+    policy_hidden: int = 128
+    """Width of the policy MLP."""
+    critic_hidden: int = 128
+    """Width of the critic's encoders and attention."""
+    attend_heads: int = 4
+    """Attention heads; each has critic_hidden / attend_heads dimensions (128 / 4 = 32)."""
+
+    def validate(self) -> None:
+        for name in ("policy_hidden", "critic_hidden", "attend_heads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.critic_hidden % self.attend_heads:
             raise ValueError(f"critic_hidden ({self.critic_hidden}) must divide by attend_heads ({self.attend_heads})")
-        if min(self.num_envs, self.rollout_steps, self.gradient_steps, self.batch_size) < 1:
-            raise ValueError("num_envs, rollout_steps, gradient_steps and batch_size must be >= 1")
+
+    def build(self, env) -> MAAC:
+        """The MAAC module for ``env``'s action count; with a team relation where the scene has teams."""
+        self.validate()
+        return MAAC(
+            num_actions=env.num_actions,
+            policy_hidden=self.policy_hidden,
+            critic_hidden=self.critic_hidden,
+            heads=self.attend_heads,
+            team_relation=env.num_teams > 1,
+        )
 
 
 # ----- replay buffer --------------------------------------------------------------------------------
@@ -163,12 +200,6 @@ def reward_stats(buffer: Buffer) -> tuple[jax.Array, jax.Array]:
 
 
 # ----- networks -------------------------------------------------------------------------------------
-def flat_obs(obs: Obs) -> jax.Array:
-    """[..., N, 4 + M * F]: ``self`` then ``entities`` row-major, the PettingZoo layout."""
-    ent = obs.entities
-    return jnp.concatenate([obs.self, ent.reshape(*ent.shape[:-2], -1)], axis=-1)
-
-
 class Actor(nn.Module):
     """The decentralised policy: a 128-128 leaky-ReLU MLP, ``[..., D] -> logits [..., A]``."""
 
@@ -261,21 +292,10 @@ class MAAC(nn.Module):
         return logits, value, {"comm_graph": out.weights.mean(0), "agent_mask": out.mask}
 
 
-def make_network(env, config: MAACConfig) -> MAAC:
-    """The MAAC module for ``env``'s action count and team structure."""
-    return MAAC(
-        num_actions=env.num_actions,
-        policy_hidden=config.policy_hidden,
-        critic_hidden=config.critic_hidden,
-        heads=config.attend_heads,
-        team_relation=len(np.unique(np.asarray(env.team))) > 1,
-    )
-
-
 # ----- losses and updates ---------------------------------------------------------------------------
 def soft_update(target, online, tau: float):
     """theta' <- tau theta + (1 - tau) theta', leaf by leaf."""
-    return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+    return optax.incremental_update(online, target, tau)
 
 
 def _pick(x: jax.Array, action: jax.Array) -> jax.Array:
@@ -344,7 +364,7 @@ def critic_loss(critic_params, learner: Learner, batch: Transition, key, apply_f
 
 def make_optimizers(cfg: MAACConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
     """(actor, critic) Adam after global-norm clipping; a non-finite gradient skips the step."""
-    finite = lambda tx: optax.apply_if_finite(tx, max_consecutive_errors=1_000_000)  # noqa: E731
+    finite = lambda tx: optax.apply_if_finite(tx, max_consecutive_errors=1_000_000)
     actor = optax.chain(optax.clip_by_global_norm(cfg.pi_max_grad_norm), optax.adam(cfg.pi_lr))
     critic = optax.chain(
         optax.clip_by_global_norm(cfg.q_max_grad_norm),
@@ -435,8 +455,8 @@ def collect(runner: RunnerState, env, apply_fn, num_steps: int):
     return runner._replace(env_state=env_state, key=key), traj, done, info, metrics
 
 
-def make_train(config: MAACConfig, env, updates_per_call: int = 1) -> Trainer:
-    """Build the MAAC trainer for ``env`` (an unbatched SwarmEnv).
+def make_train(config: MAACConfig, env, network: MAACNetwork, updates_per_call: int = 1) -> Trainer:
+    """Build the MAAC trainer for ``env`` (an unbatched SwarmEnv) with the networks ``network`` sizes.
 
     ``trainer.init(key)`` makes a RunnerState (empty buffer); ``trainer.update(state)`` runs
     ``updates_per_call`` rounds and returns per-round metrics [updates_per_call] (loss statistics are
@@ -444,7 +464,7 @@ def make_train(config: MAACConfig, env, updates_per_call: int = 1) -> Trainer:
     """
     config.validate()
     benv = wrappers.batch(env, config.num_envs)
-    network = make_network(env, config)
+    network = network.build(env)
     optimizers = make_optimizers(config)
     apply_fn = network.apply
 
@@ -472,13 +492,13 @@ def make_train(config: MAACConfig, env, updates_per_call: int = 1) -> Trainer:
 
         after, stats = jax.lax.scan(step, before, jax.random.split(sub, config.gradient_steps))
         # Before learning starts the round only collects (computed and discarded: vmap-friendly, and cheap).
-        ready = buffer.size >= config.learning_starts
+        ready = buffer.size >= config.warmup
         learner = jax.tree.map(lambda a, b: jnp.where(ready, a, b), after, before)
         ends = episode_metrics(done, info, env_metrics)
         metrics = {
             **{k: jnp.where(ready, v.mean(), jnp.nan) for k, v in stats.items()},
             **ends,
-            "reward_per_step": traj.reward[..., np.asarray(env.team) == 0].mean(),  # team 0 (zero-sum soccer)
+            "reward_per_step": traj.reward[..., env.first_team].mean(),  # team 0 (soccer's rewards are zero-sum)
             "buffer_size": buffer.size.astype(jnp.float32),
             "reward_std": r_stats[1],
             "skipped_updates": (learner.actor_opt.notfinite_count + learner.critic_opt.notfinite_count).astype(
@@ -499,149 +519,24 @@ def checkpointable(runner: RunnerState) -> RunnerState:
     return runner._replace(buffer=None)
 
 
-# ----- the run folder (train/maac_mjx.py) -----------------------------------------------------------
-# ``swarm_mjx.train`` and ``runs`` sit above the learners (train imports ppo), so they load on first use.
-@dataclasses.dataclass(frozen=True)
-class MAACArgs:
-    """Train swarm policies with MAAC on MuJoCo MJX. Unset values come from --preset and the machine."""
+def make_learner(config: MAACConfig, network: MAACNetwork, env) -> base.Learner:
+    config.validate()
 
-    scene: Literal["coverage", "formation", "soccer"] = "soccer"
-    preset: Literal["default", "smoke"] = "default"
-    """default: a long run on a GPU, a few minutes on a CPU; smoke: seconds."""
-    n_agents: int | None = None
-    """Agents in the scene (soccer: both teams); default: the scene's own."""
-    num_envs: int | None = None
-    rollout_steps: int | None = None
-    gradient_steps: int | None = None
-    total_steps: int | None = None
-    buffer_size: int | None = None
-    batch_size: int | None = None
-    hidden: int | None = None
-    """Width of the policy and the critic (the original: 128)."""
-    episode_length: int | None = None
-    """Control steps per episode; default: the scene's own (the original MAAC used 25)."""
-    seed: int = 0
-    num_seeds: int = 1
-    out: Path | None = None
-    """Run folder; default runs/<scene>-maac-<time>."""
-    eval_episodes: int | None = None
-    video: bool = True
-    updates_per_call: int | None = None
-    """Rounds per jitted call (logging and checkpoints happen between calls)."""
+    @functools.cache
+    def make_update(k: int):
+        return make_train(config, env, network, k).update
 
-
-PRESETS = {
-    "gpu": dict(
-        num_envs=64,
-        rollout_steps=25,
-        gradient_steps=64,
-        total_steps=5_000_000,
-        buffer_size=1_000_000,
-        batch_size=1024,
-        hidden=128,
-        eval_episodes=256,
-    ),
-    "cpu": dict(
-        num_envs=12,
-        rollout_steps=8,
-        gradient_steps=4,
-        total_steps=12 * 8 * 200,
-        buffer_size=20_000,
-        batch_size=256,
-        hidden=128,
-        eval_episodes=16,
-    ),
-    "smoke": dict(
-        num_envs=4,
-        rollout_steps=5,
-        gradient_steps=2,
-        total_steps=4 * 5 * 4,
-        buffer_size=1_000,
-        batch_size=32,
-        learning_starts=20,
-        hidden=32,
-        eval_episodes=4,
-        n_agents=4,
-        episode_length=10,
-    ),
-}
-_CONFIG_FLAGS = ("num_envs", "rollout_steps", "gradient_steps", "total_steps", "buffer_size", "batch_size")
-
-
-def resolve(args: MAACArgs) -> dict:
-    """Every setting of the run, explicit flags over the preset over the defaults; JSON-able."""
-    from swarm_mjx import train
-
-    name = args.preset if args.preset != "default" else ("gpu" if train.on_gpu() else "cpu")
-    preset = PRESETS[name]
-    pick = lambda k: getattr(args, k, None) if getattr(args, k, None) is not None else preset.get(k)  # noqa: E731
-    env_kw = {k: pick(k) for k in ("n_agents", "episode_length") if pick(k) is not None}
-    swarm_mjx.config_for(args.scene, **env_kw)  # fail early on a bad size
-    kw = {k: pick(k) for k in _CONFIG_FLAGS if pick(k) is not None}
-    kw["learning_starts"] = min(preset.get("learning_starts", kw.get("batch_size", 1024)), kw.get("buffer_size", 10**9))
-    cfg = MAACConfig(**kw, policy_hidden=pick("hidden"), critic_hidden=pick("hidden"))
-    cfg.validate()
-    per_call = args.updates_per_call or max(1, cfg.num_updates // 20)
-    while cfg.num_updates % per_call:
-        per_call -= 1
-    return {
-        "algo": "maac",
-        "scene": args.scene,
-        "attention": "maac",  # the name train.finish and train/crossplay.py give this run
-        "preset": name,
-        "env": env_kw,
-        "maac": dataclasses.asdict(cfg),
-        "seed": args.seed,
-        "num_seeds": args.num_seeds,
-        "eval_episodes": pick("eval_episodes"),
-        "video": args.video,
-        "updates_per_call": per_call,
-        "small_run": name == "cpu",
-    }
-
-
-def build(settings: dict):
-    """(env, network, config, trainer) of a run's settings."""
-    env = swarm_mjx.make(settings["scene"], **settings["env"])
-    cfg = MAACConfig(**settings["maac"])
-    trainer = make_train(cfg, env, settings["updates_per_call"])
-    return env, trainer.network, cfg, trainer
-
-
-def run(args: MAACArgs) -> Path:
-    """Train, checkpoint after every jitted chunk, stop cleanly on a signal; then evaluate and film."""
-    from swarm_mjx import runs, train
-
-    settings = resolve(args)
-    run_dir = args.out or Path("runs") / f"{args.scene}-maac-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    if (run_dir / "checkpoints").exists() and any((run_dir / "checkpoints").iterdir()):
-        raise FileExistsError(f"{run_dir} already holds a run; choose another --out")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    runs.write_json(run_dir / "config.json", settings)
-    env, net, cfg, trainer = build(settings)
-    if settings["small_run"]:
-        print(f"no GPU found: this is a small CPU run ({cfg.total_steps:,} env steps)", flush=True)
-    keys = jax.random.split(jax.random.PRNGKey(settings["seed"]), settings["num_seeds"])
-    runner = jax.jit(jax.vmap(trainer.init))(keys)
-    update = jax.jit(jax.vmap(trainer.update))
-    runner, done, stopped = train.train_loop(
-        run_dir, settings, cfg, update, runner, runs.Checkpoints(run_dir), checkpointable=checkpointable
+    trainer = make_train(config, env, network)
+    return Learner(
+        trainer.network,
+        trainer.init,
+        make_update,
+        checkpointable,
+        None,
+        config.steps_per_update,
+        config.num_updates,
+        None,
     )
-    if stopped:
-        print(f"stopped at round {done}/{cfg.num_updates} (checkpoint saved; MAAC runs do not resume)", flush=True)
-        return run_dir
-    train.finish(run_dir, settings, env, net, runner)
-    return run_dir
 
 
-def load_run(run_dir: Path):
-    """(env, network, params of seed 0, settings) of a MAAC run folder's latest checkpoint."""
-    from swarm_mjx import runs
-
-    settings = runs.read_json(Path(run_dir) / "config.json")
-    env, net, _, trainer = build(settings)
-    keys = jax.random.split(jax.random.PRNGKey(0), settings["num_seeds"])
-    template = checkpointable(jax.eval_shape(jax.vmap(trainer.init), keys))
-    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), template)
-    runner = runs.Checkpoints(Path(run_dir)).restore(template)
-    return env, net, jax.tree.map(lambda x: x[0], runner.params), settings
+SPEC = base.LearnerSpec("maac", MAACConfig, MAACNetwork, make_learner)

@@ -1,0 +1,314 @@
+"""The run driver behind ``train/ppo_mjx.py`` and ``train/maac_mjx.py``, for every learner.
+
+``run(cfg)`` validates the whole config tree and builds the env before it writes anything, trains
+``num_seeds`` seeds together with ``vmap`` in jitted chunks of updates, checkpoints after every chunk,
+stops cleanly on SIGINT/SIGTERM (saving first), then evaluates the greedy policy and writes the learning
+curve, the attention heatmap and an MP4 with the communication graph. A learner plugs in through
+``swarm_mjx.learners.Learner``; the driver knows nothing of any one learner.
+
+``main(algo)`` is the command line: ``--preset NAME`` picks a whole config, tyro's flags override its
+fields, and ``--resume RUN`` continues a run folder from its newest readable checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import numpy as np
+import tyro
+
+from swarm_mjx import acting, config, evaluate, render, restore, runs, sharding
+from swarm_mjx.config import Config
+from swarm_mjx.learners import Learner
+
+RESUMABLE = ("learner.total_steps", "run.video", "run.eval_episodes", "run.updates_per_call", "run.devices")
+"""The fields a resumed run may change: how long it trains, how it logs and what it writes at the end."""
+
+
+class Outcome(NamedTuple):
+    run_dir: Path
+    signal: int | None
+    """The signal that stopped the run early (after saving), or None: it trained to the end."""
+
+
+def updates_per_call(cfg: Config, learner: Learner) -> int:
+    """Updates per jitted call: ``run.updates_per_call``, else about a twentieth of the run (at most the
+    learner's cap), lowered until it divides the run so that every call has the same length."""
+    if cfg.run.updates_per_call is not None:
+        return cfg.run.updates_per_call
+    total = learner.num_updates
+    per_call = max(1, min(learner.max_updates_per_call or total, total // 20))
+    while total % per_call:
+        per_call -= 1
+    return per_call
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM set a flag (and remember the signal); the loop saves and exits between jitted calls."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        self.signum = signum
+        print(f"\nreceived signal {signum}: saving a checkpoint and stopping after this chunk", flush=True)
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _rows(metrics, first_update: int, steps_per_update: int, wall: float) -> list[dict]:
+    """Per-update rows from chunk metrics {name: [S, K]}: each value a list over seeds."""
+    m = jax.device_get(metrics)
+    k = next(iter(m.values())).shape[1]
+    rows = []
+    for i in range(k):
+        u = first_update + i + 1
+        row = {"update": u, "env_steps": u * steps_per_update, "wall_time": wall}
+        row.update({name: np.asarray(v[:, i], np.float64).tolist() for name, v in m.items()})
+        rows.append(row)
+    return rows
+
+
+def _run_dir(cfg: Config, resume: Path | None) -> Path:
+    """The run folder; refuses a new run in a folder that holds one, naming what to do instead."""
+    if resume is not None:
+        if not runs.Checkpoints.has_any(resume):
+            raise FileNotFoundError(f"{resume} holds no checkpoint to resume from; start a new run instead")
+        return resume
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    run_dir = cfg.run.out or Path("runs") / f"{cfg.env.scene}-{cfg.network.label}-{stamp}"
+    if runs.Checkpoints.has_any(run_dir):
+        raise FileExistsError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it")
+    stale = [name for name in ("config.json", "metrics.jsonl") if (run_dir / name).exists()]
+    if stale:
+        raise FileExistsError(
+            f"{run_dir} holds {' and '.join(stale)} of a run that saved no checkpoint: there is nothing to resume; "
+            "remove them or choose another --out"
+        )
+    return run_dir
+
+
+def run(cfg: Config, resume: Path | None = None) -> Outcome:
+    """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be)."""
+    cfg.validate()
+    env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
+    run_dir = _run_dir(cfg, resume)
+    keys = jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds)
+    state = jax.jit(jax.vmap(learner.init))(keys)
+    done = 0
+    unsaved = _unsaved(learner, state)
+    if resume is not None:
+        if unsaved:
+            raise ValueError(
+                f"{cfg.algo} checkpoints leave out the {', '.join(unsaved)}: a resumed run would not continue the "
+                "same run; start a new one"
+            )
+        with runs.Checkpoints(run_dir) as ckpt:
+            saved, done = ckpt.restore_newest(learner.checkpointable(state))
+        if done > learner.num_updates:
+            raise ValueError(
+                f"{run_dir} is at update {done}, past the {learner.num_updates} updates of --total-steps "
+                f"{cfg.learner.total_steps}; pass a larger --total-steps"
+            )
+        state = saved
+    # Nothing is written before this line: a config or a folder that cannot run has raised above.
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config.write(run_dir / "config.json", dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out=run_dir)))
+    wall0 = _keep_rows(run_dir, done) if resume is not None else 0.0
+    if resume is not None:
+        print(f"resumed {run_dir} at update {done}", flush=True)
+    if cfg.preset == "cpu":
+        print(
+            f"no GPU found: this is a small CPU run ({cfg.learner.total_steps:,} env steps); on a GPU the default "
+            "preset trains the full scene at the GPU's width",
+            flush=True,
+        )
+    state = _shard(cfg, learner, state)
+    state, done, signum = train_loop(run_dir, cfg, env, learner, state, runs.Checkpoints(run_dir), done, wall0)
+    if signum is not None:
+        then = f"resume with --resume {run_dir}" if not unsaved else f"{cfg.algo} runs do not resume"
+        print(f"stopped at update {done}/{learner.num_updates} (checkpoint saved); {then}", flush=True)
+        return Outcome(run_dir, signum)
+    finish(run_dir, cfg, env, learner.network, state)
+    return Outcome(run_dir, None)
+
+
+def _unsaved(learner: Learner, state) -> list[str]:
+    """The parts of the state its checkpoints leave out (MAAC: the replay buffer)."""
+    saved = learner.checkpointable(state)
+    return [name for name, v in zip(state._fields, saved, strict=True) if v is None]
+
+
+def _keep_rows(run_dir: Path, done: int) -> float:
+    """Drop metrics rows past the restored update (they will be trained again); the wall time kept."""
+    path = run_dir / "metrics.jsonl"
+    kept = [r for r in runs.read_metrics(run_dir) if r["update"] <= done] if path.exists() else []
+    path.write_text("".join(json.dumps(r) + "\n" for r in kept))
+    return kept[-1]["wall_time"] if kept else 0.0
+
+
+def _shard(cfg: Config, learner: Learner, state):
+    mesh = sharding.data_mesh(cfg.run.devices)
+    if mesh.devices.size == 1:
+        return state
+    if learner.shard is None:
+        if cfg.run.devices is not None:
+            raise ValueError(f"devices: the {cfg.algo} learner runs on one device, got --devices {cfg.run.devices}")
+        print(f"{cfg.algo} runs on one device of the {mesh.devices.size}", flush=True)
+        return state
+    print(f"environments sharded over {mesh.devices.size} devices", flush=True)
+    return learner.shard(state, mesh)
+
+
+def train_loop(run_dir: Path, cfg: Config, env, learner: Learner, state, ckpt, done: int = 0, wall0: float = 0.0):
+    """Jitted calls of ``updates_per_call`` updates (the last one shortened to end at the total), a metrics
+    row per update, a checkpoint and a progress line per call, a clean stop on SIGINT/SIGTERM; then the
+    learning curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None)."""
+    per_call, total = updates_per_call(cfg, learner), learner.num_updates
+    calls = {}  # chunk length -> jitted update over seeds
+    log = runs.MetricsLog(run_dir)
+    t0, t_chunk0, steps0 = time.perf_counter(), None, done
+    with _StopFlag() as flag:
+        while done < total and flag.signum is None:
+            k = min(per_call, total - done)
+            if k not in calls:
+                calls[k] = jax.jit(jax.vmap(learner.make_update(k)))
+            state, metrics = calls[k](state)
+            jax.block_until_ready(state.update)
+            if t_chunk0 is None:  # the first call includes compilation: time from its end
+                t_chunk0, steps0 = time.perf_counter(), done + k
+            rows = _rows(metrics, done, learner.steps_per_update, wall0 + time.perf_counter() - t0)
+            for row in rows:
+                log.write(row)
+            done += k
+            ckpt.save(done, learner.checkpointable(state))
+            _progress(done, total, learner.steps_per_update, rows[-1], t_chunk0, steps0, cfg.run.num_seeds)
+    ckpt.close()
+    log.close()
+    rows = runs.read_metrics(run_dir)
+    if rows:
+        keys = ("reward_per_step", *(f"episode/{k}" for k in list(env.outcomes)[:1]), "attention_sparsity")
+        runs.plot_learning_curve(rows, run_dir / "learning_curve.png", f"{cfg.env.scene} {cfg.network.label}", keys)
+    return state, done, flag.signum
+
+
+def _progress(done, total, steps_per_update, row, t_start, steps0, seeds) -> None:
+    rate = (done - steps0) * steps_per_update * seeds / max(time.perf_counter() - t_start, 1e-9)
+    eta = (total - done) * steps_per_update * seeds / rate if rate > 0 else math.nan
+    bar = "#" * int(30 * done / total)
+    score = np.nanmean([np.nan if v is None else v for v in row["reward_per_step"]])
+    eta_s = f"{eta:6.0f}s" if math.isfinite(eta) else "   ...s"
+    print(
+        f"[{bar:30s}] {done}/{total} updates  {rate:,.0f} env steps/s  ETA {eta_s}  reward/step {score:.3f}", flush=True
+    )
+
+
+def finish(run_dir: Path, cfg: Config, env, network, state) -> None:
+    """Greedy evaluation, attention heatmap and the MP4, from seed 0's parameters."""
+    params = jax.tree.map(lambda x: x[0], state.params)
+    key = jax.random.PRNGKey(cfg.run.seed + 1)
+    ev = evaluate.evaluate(env, network, params, key, cfg.run.eval_episodes)
+    attention, final_pos = ev.pop("attention"), ev.pop("final_pos")
+    runs.write_json(run_dir / "eval.json", ev)
+    np.save(run_dir / "attention.npy", attention)
+    order, bounds = env.agent_groups(final_pos)
+    sparsity = float((attention[np.ix_(order, order)] == 0).mean())
+    runs.plot_attention(
+        attention,
+        order,
+        bounds,
+        run_dir / "attention.png",
+        f"{cfg.env.scene} {cfg.network.label}: mean last-hop attention (zeros {sparsity:.0%})",
+    )
+    print("eval:", {k: round(v, 4) if isinstance(v, float) else v for k, v in ev.items()}, flush=True)
+    if cfg.run.video:
+        try:
+            path = film(env, network, params, run_dir / "rollout.mp4", key)
+            print(f"wrote {path}", flush=True)
+        except RuntimeError as err:  # no GL backend: the run itself is safe; say how to fix it
+            print(f"video skipped: {err}", flush=True)
+    print(f"run folder: {run_dir}", flush=True)
+
+
+def film(env, network, params, path: Path, key, steps: int | None = None) -> Path:
+    """A greedy episode of one env to MP4 with the learned communication graph drawn in."""
+    policy = acting.greedy_policy(network, params)
+    roll = render.rollout(env, policy, key, steps or env.config.episode_length, 1)
+    qpos, mocap = render.select_env((roll.qpos, roll.mocap_pos), 0)
+    attention = render.select_env(roll.attention, 0)
+    return render.render_rollout(env, qpos, mocap, path, attention=attention, captions=render.captions_for(env, roll))
+
+
+# ----- the command line -------------------------------------------------------------------------------
+def resumed_config(saved: Config, asked: Config) -> Config:
+    """``asked`` (the flags over ``saved``) if it changes only ``RESUMABLE`` fields; else ValueError
+    naming the flags that conflict with the run's config."""
+    conflicts = [path for path in config.differences(saved, asked) if path not in RESUMABLE]
+    if conflicts:
+        named = ", ".join(f"{config.flag(p)} (the run has {_value(saved, p)!r})" for p in conflicts)
+        raise ValueError(
+            f"--resume continues the run as it was configured; these flags would change it: {named}. "
+            f"A resumed run may change only {', '.join(config.flag(p) for p in RESUMABLE)}"
+        )
+    return asked
+
+
+def _value(cfg: Config, path: str):
+    node = cfg
+    for part in path.split("."):
+        node = getattr(node, part)
+    return node
+
+
+def parse(algo: str, argv: Sequence[str] | None, description: str) -> tuple[Config, Path | None]:
+    """(config, run folder to resume or None) from the command line."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", choices=config.preset_names(algo), default=None)
+    pre.add_argument("--resume", type=Path, default=None)
+    known, rest = pre.parse_known_args(argv)
+    markers = (tyro.conf.OmitArgPrefixes, tyro.conf.AvoidSubcommands)
+    description += (
+        f"\n\n--preset {{{','.join(config.preset_names(algo))}}}: the whole config to start from (default: the "
+        "GPU's width on a GPU, a small run on a CPU).\n--resume RUN: continue the run in this folder from its "
+        f"newest readable checkpoint; only {', '.join(config.flag(p) for p in RESUMABLE)} may change."
+    )
+    if known.resume is None:
+        base = config.preset(algo, known.preset or "default")
+        return tyro.cli(Config, default=base, args=rest, config=markers, description=description), None
+    if known.preset is not None:
+        raise ValueError("--preset conflicts with --resume: a resumed run keeps its own config")
+    saved = config.read(known.resume / "config.json")
+    if saved.algo != algo:
+        raise ValueError(f"{known.resume} is a {saved.algo} run; resume it with train/{saved.algo}_mjx.py")
+    asked = tyro.cli(Config, default=saved, args=rest, config=markers, description=description)
+    return resumed_config(saved, asked), known.resume
+
+
+def main(algo: str, argv: Sequence[str] | None = None, description: str = "") -> int:
+    """The entry points' body: parse, run; the exit status (128 + the signal of a run stopped early)."""
+    try:
+        cfg, resume = parse(algo, argv, description)
+        outcome = run(cfg, resume)
+    except (ValueError, FileExistsError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        return 2
+    return 0 if outcome.signal is None else 128 + outcome.signal

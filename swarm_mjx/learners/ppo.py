@@ -1,0 +1,58 @@
+"""PPO as a learner of the run driver: ``swarm_mjx.ppo`` (the algorithm) with the swarm GNN as its network."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Literal
+
+from swarm_mjx import ppo, sharding
+from swarm_mjx.learners.base import Learner, LearnerSpec, check_positive
+from swarm_mjx.nn import SwarmGNN, make_network
+
+
+@dataclasses.dataclass(frozen=True)
+class GNNConfig:
+    """The policy-and-value GNN (``swarm_mjx.nn``)."""
+
+    attention: Literal["sparse", "dense", "sparsemax"] = "sparse"
+    """Attention normaliser: the paper's adaptive sparse one, softmax (dense-Att) or plain sparsemax."""
+    hidden: int = 128
+    """Width of the network's MLPs (the paper: 128)."""
+
+    @property
+    def label(self) -> str:
+        """The run's name for this network (run folders, plots, cross-play)."""
+        return self.attention
+
+    def validate(self) -> None:
+        check_positive(self, ("hidden",))
+
+    def build(self, env) -> SwarmGNN:
+        """The GNN for ``env``'s action count; multi-relational (a relation per team pair) where it has teams."""
+        self.validate()
+        return make_network(self.attention, env.num_actions, multi_relational=env.num_teams > 1, hidden=self.hidden)
+
+
+def validate(config: ppo.PPOConfig) -> None:
+    """Every size of ``config`` >= 1 and the batch divisible into minibatches; ValueError naming the field."""
+    check_positive(config, ("num_envs", "num_steps", "total_steps", "update_epochs", "num_minibatches"))
+    config.validate()
+
+
+def make_learner(config: ppo.PPOConfig, network: GNNConfig, env) -> Learner:
+    validate(config)
+    net = network.build(env)
+
+    @functools.cache
+    def make_update(k: int):
+        return ppo.make_train(config, env, net, k).update
+
+    def shard(state, mesh):
+        return sharding.shard_runner(state, mesh, config.num_envs, batch_axis=1)  # axis 0: seeds
+
+    init = ppo.make_train(config, env, net).init
+    return Learner(net, init, make_update, lambda s: s, shard, config.steps_per_update, config.num_updates, 10)
+
+
+SPEC = LearnerSpec("ppo", ppo.PPOConfig, GNNConfig, make_learner)

@@ -1,0 +1,34 @@
+"""Trained run folders read back: the state template of a config, and ``load_run`` for evaluation and video."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from swarm_mjx import config, runs
+from swarm_mjx.learners import LEARNERS, Learner
+
+
+def build(cfg: config.Config):
+    """(env, learner) of a config tree; ValueError naming a field the env or the learner cannot take."""
+    env = cfg.env.make()
+    return env, LEARNERS[cfg.algo].make(cfg.learner, cfg.network, env)
+
+
+def template(learner: Learner, num_seeds: int):
+    """Zeros shaped like the saved part of a ``num_seeds``-seed state: what a checkpoint restores into."""
+    keys = jax.random.split(jax.random.PRNGKey(0), num_seeds)
+    shapes = learner.checkpointable(jax.eval_shape(jax.vmap(learner.init), keys))
+    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+
+
+def load_run(run_dir: Path):
+    """(env, network, params of seed 0, config) of a run folder's newest readable checkpoint."""
+    run_dir = Path(run_dir)
+    cfg = config.read(run_dir / "config.json")
+    env, learner = build(cfg)
+    with runs.Checkpoints(run_dir) as ckpt:
+        state, _ = ckpt.restore_newest(template(learner, cfg.run.num_seeds))
+    return env, learner.network, jax.tree.map(lambda x: x[0], state.params), cfg

@@ -527,16 +527,8 @@ def make_learner(config: MAACConfig, network: MAACNetwork, env) -> base.Learner:
         return make_train(config, env, network, k).update
 
     trainer = make_train(config, env, network)
-    return Learner(
-        trainer.network,
-        trainer.init,
-        make_update,
-        checkpointable,
-        None,
-        config.steps_per_update,
-        config.num_updates,
-        None,
-    )
+    spu, n = config.steps_per_update, config.num_updates
+    return base.Learner(trainer.network, trainer.init, make_update, checkpointable, None, spu, n, None)
 
 
 SPEC = base.LearnerSpec("maac", MAACConfig, MAACNetwork, make_learner)

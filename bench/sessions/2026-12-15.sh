@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # GPU session of 2026-12-15: PPO training throughput (#15), one call, most wanted first, each step cut to
 # the time left of TOTAL_S (a call may run 600 s). Results land in $OUT as they come.
-#   PART=1: coverage-30 sparse at 4096 envs, the code before the speed work ("main") beside every exact
-#           lever ("fast") and bfloat16, then dense, soccer and the MLP peer with the fast settings.
+#   PART=1: coverage-30 sparse at 4096 envs with every exact lever ("fast") and bfloat16, beside the code
+#           before the speed work ("main"), then soccer, dense and the MLP peer with the fast settings.
 #   PART=2: each lever alone; formation; 1024 envs; minibatch count; sparsemax; XLA command buffers.
 set -u
 OUT=${OUT:-bench/results/session}
@@ -20,13 +20,15 @@ step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and th
 TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 if [ "$PART" = 1 ]; then
-  step cov_sparse 330 $TT --scenes coverage --attentions sparse --settings fast fast-bf16 main --num-envs 4096 \
-    --no-peer --out "$OUT/tt_cov_sparse.json"
-  step cov_dense 110 $TT --scenes coverage --attentions dense --settings fast fast-bf16 --num-envs 4096 \
-    --no-peer --no-phases --out "$OUT/tt_cov_dense.json"
-  step soccer 130 $TT --scenes soccer --attentions sparse dense --settings fast fast-bf16 --num-envs 4096 \
+  step cov_fast 220 $TT --scenes coverage --attentions sparse --settings fast fast-bf16 --num-envs 4096 \
+    --no-peer --out "$OUT/tt_cov_fast.json"
+  step cov_main 120 $TT --scenes coverage --attentions sparse --settings main --num-envs 4096 --no-peer \
+    --no-phases --out "$OUT/tt_cov_main.json"
+  step soccer 100 $TT --scenes soccer --attentions sparse --settings fast --num-envs 4096 \
     --no-peer --no-phases --out "$OUT/tt_soccer.json"
-  step peer 80 $TT --scenes coverage --attentions mlp --settings fast --num-envs 4096 --no-peer --no-phases \
+  step cov_dense 90 $TT --scenes coverage --attentions dense --settings fast --num-envs 4096 \
+    --no-peer --no-phases --out "$OUT/tt_cov_dense.json"
+  step peer 60 $TT --scenes coverage --attentions mlp --settings fast --num-envs 4096 --no-peer --no-phases \
     --out "$OUT/tt_peer.json"
 else
   step levers 300 $TT --scenes coverage --attentions sparse --settings +fold +pairwise +remat +one-forward \

@@ -20,10 +20,12 @@ step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and th
 TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 if [ "$PART" = 1 ]; then
-  step cov_fast 220 $TT --scenes coverage --attentions sparse --settings fast fast-bf16 --num-envs 4096 \
+  step cov_fast 120 $TT --scenes coverage --attentions sparse --settings fast --num-envs 4096 \
     --no-peer --out "$OUT/tt_cov_fast.json"
   step cov_main 120 $TT --scenes coverage --attentions sparse --settings main --num-envs 4096 --no-peer \
     --no-phases --out "$OUT/tt_cov_main.json"
+  step cov_bf16 100 $TT --scenes coverage --attentions sparse --settings fast-bf16 --num-envs 4096 \
+    --no-peer --no-phases --out "$OUT/tt_cov_bf16.json"
   step soccer 100 $TT --scenes soccer --attentions sparse --settings fast --num-envs 4096 \
     --no-peer --no-phases --out "$OUT/tt_soccer.json"
   step cov_dense 90 $TT --scenes coverage --attentions dense --settings fast --num-envs 4096 \

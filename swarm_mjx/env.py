@@ -77,6 +77,11 @@ class EnvConfig:
     """Start each step's optimal assignment from the previous step's dual potentials (carried in
     ``info['assign_duals']``; ``info['assign_warm']`` is False, a cold start, on an episode's first step).
     The same optimum in fewer solver steps (``swarm_mjx.assign.assignment_cost_warm``)."""
+    assignment_impl: str = "jax"
+    """The optimal assignment's solver: 'jax' (``swarm_mjx.assign``, a ``lax.while_loop``; portable) or
+    'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 64; Pallas interpret
+    mode where the default backend is the CPU). The same optimum either way; ``assignment_unroll`` applies
+    to 'jax' only."""
 
     def __post_init__(self):
         self.validate()  # every config that exists is a valid one (``dataclasses.replace`` included)
@@ -96,6 +101,7 @@ class EnvConfig:
         check_choice(self, "contact", ("spring", "mjx", "none"))
         check_choice(self, "jacobian", ("sparse", "dense", "auto"))
         check_choice(self, "pipeline", ("auto", "full", "velocity"))
+        check_choice(self, "assignment_impl", ("jax", "pallas"))
 
     @property
     def timestep(self) -> float:

@@ -136,3 +136,23 @@ def test_lowers_to_triton(n, row_gather):
     g = jax.jit(jax.vmap(lambda c: assignment_cost_pallas(c, None, interpret=False)))
     text = g.trace(jnp.zeros((8, 2, n, n))).lower(lowering_platforms=("cuda",)).as_text()
     assert "grid_x = 2 : i32, grid_y = 8" in text
+
+
+def test_scene_solve_assignment_impls_agree():
+    """The scenes' ``solve_assignment`` on formation's shape of batch (two rings, ``[2, m, m]``) and under a vmap
+    over envs: 'pallas' gives 'jax''s assigned costs, cold and warm, and a carry that warm-starts either."""
+    from swarm_mjx.env import EnvConfig
+    from swarm_mjx.scenes.common import assignment_carry0, solve_assignment
+
+    rng = np.random.default_rng(59)
+    costs = jnp.asarray(_distance_cost(rng, 6, (3, 2)))  # [envs, rings, m, m]
+    outs = {}
+    for impl in ("jax", "pallas"):
+        config = EnvConfig(assignment_impl=impl)
+        step = jax.jit(jax.vmap(lambda c, carry, config=config: solve_assignment(c, carry, config)))
+        carry = jax.tree_util.tree_map(lambda x: jnp.stack([x] * 3), assignment_carry0(config, (2, 6)))
+        cold, carry = step(costs, carry)
+        warm, carry = step(costs + 0.01, carry)
+        outs[impl] = cold, warm, jax.jit(jax.vmap(lambda c, config=config: solve_assignment(c, {}, config)[0]))(costs)
+    for a, b in zip(outs["jax"], outs["pallas"], strict=True):
+        np.testing.assert_allclose(np.asarray(b).sum(-1), np.asarray(a).sum(-1), rtol=1e-6)

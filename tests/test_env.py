@@ -52,6 +52,7 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"pipeline": "warp"}, "pipeline must be"),
         ("coverage", {"substep_unroll": 0}, "substep_unroll"),
         ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
+        ("coverage", {"assignment_impl": "cuda"}, "assignment_impl must be one of 'jax', 'pallas'"),
         ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
         # Non-physical numbers: each names the field and its valid range.
         ("coverage", {"control_dt": 0.0}, r"control_dt must be a finite number > 0, got 0.0"),
@@ -463,3 +464,14 @@ def test_assignment_warm_start_over_auto_resets():
             r, c = linear_sum_assignment(dist[b])
             np.testing.assert_allclose(state.reward[b], -dist[b][r, c].mean(), rtol=1e-5)
     assert set(small_env("coverage", assignment_warm_start=False).initial_info()) == {"step"}
+
+
+def test_pallas_assignment_gives_the_jax_rewards():
+    """``assignment_impl='pallas'`` (Pallas interpret mode on the CPU, one kernel over the vmapped batch) gives
+    the JAX solver's rewards along an auto-resetting rollout, warm starts and cold episode starts included
+    (formation's [2, m, m] batch: ``tests/test_assign_pallas.py``)."""
+    runs = [batch_rollout(small_env("coverage", episode_length=4, assignment_impl=i), 6) for i in ("jax", "pallas")]
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(np.asarray(a.data.qpos), np.asarray(b.data.qpos))
+        np.testing.assert_allclose(np.asarray(b.reward), np.asarray(a.reward), rtol=1e-6)
+        np.testing.assert_array_equal(np.asarray(a.info["assign_warm"]), np.asarray(b.info["assign_warm"]))

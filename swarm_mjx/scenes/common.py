@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from swarm_mjx import assign
+from swarm_mjx import assign, assign_pallas
 from swarm_mjx.env import SwarmEnv
 from swarm_mjx.scenes import compose
 
@@ -33,15 +33,30 @@ def assignment_carry0(config, shape: tuple[int, ...]) -> dict[str, jax.Array]:
     return {"assign_duals": jnp.zeros(shape, jnp.float32), "assign_warm": jnp.zeros((), bool)}
 
 
-def solve_assignment(cost: jax.Array, carry: dict, unroll: int) -> tuple[jax.Array, dict]:
-    """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]`` (one batched loop)
-    and the carry for the next step: warm-started where ``carry`` holds duals (``assignment_carry0``),
-    else cold (an empty carry stays empty)."""
-    solve = lambda c, v: assign.assignment_cost_warm(c, v, unroll)  # noqa: E731
-    for _ in range(cost.ndim - 2):
-        solve = jax.vmap(solve)
+def solve_assignment(cost: jax.Array, carry: dict, config) -> tuple[jax.Array, dict]:
+    """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]`` (one batched solve
+    by ``config.assignment_impl``) and the carry for the next step: warm-started where ``carry`` holds duals
+    (``assignment_carry0``), else cold (an empty carry stays empty)."""
+    solve = _batched_solver(cost.shape, config)
     if not carry:
-        return solve(cost, None)[1], carry
+        return solve(cost, None)[0], carry
     duals = jnp.where(carry["assign_warm"], carry["assign_duals"], jnp.nan)
-    _, assigned, duals = solve(cost, duals)
+    assigned, duals = solve(cost, duals)
     return assigned, {"assign_duals": duals, "assign_warm": jnp.ones((), bool)}
+
+
+def _batched_solver(shape: tuple[int, ...], config):
+    """``(cost [..., n, n], duals [..., n] or None) -> (assigned, duals)``, every matrix of the batch at once."""
+    if config.assignment_impl == "pallas":
+        n, lead = shape[-1], shape[:-1]
+
+        def solve(c, v):
+            flat_v = None if v is None else v.reshape(-1, n)
+            _, assigned, duals = assign_pallas.assignment_cost_pallas(c.reshape(-1, n, n), flat_v)
+            return assigned.reshape(lead), duals.reshape(lead)
+
+        return solve
+    solve = lambda c, v: assign.assignment_cost_warm(c, v, config.assignment_unroll)[1:]  # noqa: E731
+    for _ in range(len(shape) - 2):
+        solve = jax.vmap(solve)
+    return solve

@@ -62,7 +62,7 @@ class Coverage(SwarmEnv):
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
-        assigned, carry = solve_assignment(dist, carry, self.config.assignment_unroll)
+        assigned, carry = solve_assignment(dist, carry, self.config)
         success = jnp.all(assigned < self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}

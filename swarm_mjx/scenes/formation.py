@@ -107,13 +107,13 @@ class Formation(SwarmEnv):
     def assigned_distances(self, snap: Snapshot) -> jax.Array:
         """[N] each agent's distance to its target, agents ordered by their distance to the landmark."""
         # Both rings' solves in one batched loop (half the sequential trips of two solves).
-        return solve_assignment(self.ring_costs(snap), {}, self.config.assignment_unroll)[0].reshape(-1)
+        return solve_assignment(self.ring_costs(snap), {}, self.config)[0].reshape(-1)
 
     def _task_carry0(self):
         return assignment_carry0(self.config, (2, self.n_agents // 2))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
-        assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config.assignment_unroll)
+        assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config)
         assigned = assigned.reshape(-1)
         success = jnp.all(assigned < self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight

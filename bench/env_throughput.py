@@ -10,7 +10,8 @@ Suites:
   profile  coverage-30 at batch 4096 with one stage changed at a time (substeps, contact model, task, reset).
   levers   coverage-30 at batch 4096 with each speed setting on its own and together (MJX pipeline per
            substep, substep unrolling, assignment unrolling), a hand-written point-mass integrator as a
-           floor for the physics, and the assignment alone per unroll factor.
+           floor for the physics, and the assignment alone per unroll factor, as the Pallas kernel
+           (``swarm_mjx.assign_pallas``) and warm-started.
 Random actions are drawn inside the scan; observations and rewards are folded into a checksum so XLA
 cannot drop them. Compile time is reported apart; memory is XLA's own accounting of the compiled step
 loop (arguments + temporaries), per environment.
@@ -26,6 +27,7 @@ import os
 import platform
 import time
 from datetime import date
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -33,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import assign, wrappers
+from swarm_mjx import assign, assign_pallas, wrappers
 
 STEPS = 100
 # Env settings applied to every row (``--env-set``), under each row's own overrides; recorded in the JSON.
@@ -198,14 +200,16 @@ def suite_scaling(steps, batch=4096, sizes=(10, 30, 100, 300)):
     return rows
 
 
-def _assignment_alone(suite: str, variant: str, costs: jax.Array, unroll: int = 1) -> dict:
-    """Solves per second of one n x n assignment per env (``costs`` [B, n, n]), compile timed apart."""
-    f = jax.jit(jax.vmap(lambda c: assign.assignment_cost(c, unroll)[1].sum()))
+def _assignment_alone(suite: str, variant: str, costs: jax.Array, unroll: int = 1, solve=None, duals=None) -> dict:
+    """Solves per second of one n x n assignment per env (``costs`` [B, n, n]), compile timed apart.
+    ``solve(costs, duals) -> assigned [B, n]``: a batched solver (default: the JAX one, cold, ``unroll``)."""
+    solve = solve or jax.vmap(lambda c, _: assign.assignment_cost(c, unroll)[1])
+    f = jax.jit(lambda c, v: solve(c, v).sum(axis=-1))
     t0 = time.perf_counter()
-    jax.block_until_ready(f(costs))
+    jax.block_until_ready(f(costs, duals))
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    jax.block_until_ready(f(costs))
+    jax.block_until_ready(f(costs, duals))
     rate = costs.shape[0] / (time.perf_counter() - t0)
     figures = {"env_steps_per_s": rate, "compile_s": compile_s}
     return {"suite": suite, "variant": variant, "batch": costs.shape[0], "ours": figures}
@@ -295,6 +299,22 @@ def suite_levers(steps, batch=4096, only=None):
         name = f"assignment alone, unroll {unroll}"
         if not only or name in only:
             rows.append(_assignment_alone("levers", name, costs, unroll))
+            _print(rows[-1])
+    # The same solves as one Pallas kernel (one program per env; interpret mode on a CPU), and both solvers
+    # warm-started from the duals of the matrices before every point moved by up to 0.1 m (as the env does).
+    moved = pts + jax.random.uniform(jax.random.PRNGKey(1), pts.shape, minval=-0.1, maxval=0.1)
+    before = jnp.linalg.norm(moved[0][:, :, None] - moved[1][:, None, :], axis=-1)
+    jax_warm = jax.vmap(lambda c, v: assign.assignment_cost_warm(c, v)[1:])
+    pallas = {g: partial(assign_pallas.assignment_cost_pallas, row_gather=g) for g in assign_pallas.ROW_GATHERS}
+    alone = {
+        "assignment alone, pallas": (lambda c, v: pallas["mask"](c, v)[1], None),
+        "assignment alone, pallas, row_gather='load'": (lambda c, v: pallas["load"](c, v)[1], None),
+        "assignment alone, pallas, warm start": (lambda c, v: pallas["mask"](c, v)[1], pallas["mask"](before)[2]),
+        "assignment alone, unroll 1, warm start": (lambda c, v: jax_warm(c, v)[0], jax_warm(before, None)[1]),
+    }
+    for name, (solve, duals) in alone.items():
+        if not only or name in only:
+            rows.append(_assignment_alone("levers", name, costs, solve=solve, duals=duals))
             _print(rows[-1])
     return rows
 

@@ -15,8 +15,9 @@ reduction rounds (they exist there to save loop trips, which cost nothing extra 
 1. NaN / +inf entries become ``+M``, -inf ``-M`` with ``M = 2 n (max|finite| + 1)`` (as ``assign._sanitize``).
 2. Start: cold, JV's column reduction and reduction transfer (``v = column minima``, each column to its
    first argmin row unless taken, matched rows raise ``u``); or warm, from given column duals ``v``
-   (shifted to ``min v = 0``) with ``u = min_j (c - v)`` and nothing matched. Warm where every real entry of
-   ``v_init`` is finite, else cold (NaN duals: a cold start), as ``assignment_cost_warm``.
+   (shifted to ``min v = 0``) with ``u = min_j (c - v)``, each column matched to the first row whose first
+   minimiser it is (a tight edge). Warm where every real entry of ``v_init`` is finite, else cold (NaN
+   duals: a cold start), as ``assignment_cost_warm``.
 3. ``lax.fori_loop`` over rows; for each still-free row a ``lax.while_loop`` Dijkstra search over reduced
    costs ``c - u - v``, one column into the tree per trip (ties: free columns first, then the lowest
    index), then the dual update and a second ``while_loop`` that flips the path back to the root.
@@ -131,17 +132,23 @@ def _kernel(cost_ref, v_ref, col_ref, v_out_ref, *, n: int, row_gather: str):
     u_c = jnp.where((c4r_c >= 0) & (mu < _INF), mu, 0.0)
     v_c = v_c - jnp.sum(jnp.where(owns, u_c[:, None], 0.0), axis=0)
 
-    # Warm start from the given column duals (any finite ones), nothing matched.
+    # Warm start from the given column duals (any finite ones); each column then goes to the first row
+    # (lowest index) whose first minimiser it is: a tight edge, so the matching is a valid start. Where the
+    # duals are a previous solve's of a similar matrix, most rows get their old column back.
     v_in = v_ref[...].astype(f32)
     warm = jnp.min(jnp.where(jnp.isfinite(v_in) | ~real, 1, 0)) > 0  # no reduce_and in Triton
     v_w = jnp.where(real & warm, v_in - jnp.min(jnp.where(real, v_in, _INF)), 0.0)
-    u_w = jnp.where(real, jnp.min(jnp.where(real_c, c - v_w[None, :], _INF), axis=1), 0.0)
+    r_w = jnp.where(real_c, c - v_w[None, :], _INF)
+    u_w = jnp.where(real, jnp.min(r_w, axis=1), 0.0)
+    claims = cols2 == jnp.min(jnp.where(real2 & (r_w == u_w[:, None]), cols2, size), axis=1)[:, None]
+    r4c_w = jnp.min(jnp.where(claims, rows2, size), axis=0)
+    c4r_w = jnp.max(jnp.where(claims & (r4c_w[None, :] == rows2), cols2, -1), axis=1)
+    r4c_w = jnp.where(r4c_w < size, r4c_w, -1)
 
-    none = jnp.full((size,), -1, i32)
     u0 = jnp.where(warm, u_w, u_c)
     v0 = jnp.where(warm, v_w, v_c)
-    c4r0 = jnp.where(warm, none, c4r_c)
-    r4c0 = jnp.where(warm, none, r4c_c)
+    c4r0 = jnp.where(warm, c4r_w, c4r_c)
+    r4c0 = jnp.where(warm, r4c_w, r4c_c)
 
     def solve_row(cur, carry):
         u, v, col4row, row4col = carry

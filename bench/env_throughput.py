@@ -272,6 +272,7 @@ def suite_levers(steps, batch=4096, only=None):
             "env": _NearestCoverage(dataclasses.replace(base, **fast))
         },
         "  velocity + unrolls + warm start, dense Jacobian": {**fast, "jacobian": "dense"},
+        "  velocity + unrolls + warm start, assignment_impl='pallas'": {**fast, "assignment_impl": "pallas"},
         "reference (not MJX): hand-written point-mass Euler, assignment_unroll=8, warm start": {
             "env": _PointMassCoverage(dataclasses.replace(base, assignment_unroll=8))
         },

@@ -56,7 +56,7 @@ register pressure at ``N = 64`` (a 64 x 64 float32 block is 16 KiB per program),
 
 from __future__ import annotations
 
-from functools import partial
+from functools import cache, partial
 from typing import NamedTuple
 
 import jax
@@ -221,6 +221,44 @@ def _kernel(cost_ref, v_ref, col_ref, v_out_ref, *, n: int, row_gather: str):
     v_out_ref[...] = v
 
 
+@cache
+def _kernel_call(n: int, row_gather: str, interpret: bool):
+    """``(cost [B, N, N], v [B, N]) -> (col4row int32 [B, N], v float32 [B, N])``, one program per matrix.
+
+    Under ``jax.vmap`` the batch axes are folded into ``B`` (``custom_vmap``) instead of becoming further grid
+    axes: one flat grid, whose x axis on CUDA is not limited to 65,535 programs as y and z are."""
+    extra = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plgpu  # noqa: PLC0415 -- the GPU path only
+
+        extra["compiler_params"] = plgpu.CompilerParams(num_warps=NUM_WARPS)
+
+    @jax.custom_batching.custom_vmap
+    def call(c, v):
+        b, size = c.shape[0], c.shape[-1]
+        row = pl.BlockSpec((None, size), lambda i: (i, 0))
+        return pl.pallas_call(
+            partial(_kernel, n=n, row_gather=row_gather),
+            out_shape=(jax.ShapeDtypeStruct((b, size), jnp.int32), jax.ShapeDtypeStruct((b, size), jnp.float32)),
+            grid=(b,),
+            in_specs=[pl.BlockSpec((None, size, size), lambda i: (i, 0, 0)), row],
+            out_specs=[row, row],
+            interpret=interpret,
+            **extra,
+        )(c, v)
+
+    @call.def_vmap
+    def _fold(axis_size, in_batched, c, v):
+        c, v = (
+            x if batched else jnp.broadcast_to(x, (axis_size, *x.shape))
+            for x, batched in zip((c, v), in_batched, strict=True)
+        )
+        outs = call(c.reshape(-1, *c.shape[2:]), v.reshape(-1, *v.shape[2:]))
+        return tuple(o.reshape(axis_size, -1, o.shape[-1]) for o in outs), (True, True)
+
+    return call
+
+
 def assignment_cost_pallas(
     cost: jax.Array, v_init: jax.Array | None = None, interpret: bool | None = None, row_gather: str = "mask"
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -269,20 +307,7 @@ def assignment_cost_pallas(
         else lax.stop_gradient(jnp.asarray(v_init, jnp.float32))
     )
     v = jnp.pad(v, ((0, 0), (0, size - n)))
-    extra = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plgpu  # noqa: PLC0415 -- the GPU path only
-
-        extra["compiler_params"] = plgpu.CompilerParams(num_warps=NUM_WARPS)
-    col, v_out = pl.pallas_call(
-        partial(_kernel, n=n, row_gather=row_gather),
-        out_shape=(jax.ShapeDtypeStruct((b, size), jnp.int32), jax.ShapeDtypeStruct((b, size), jnp.float32)),
-        grid=(b,),
-        in_specs=[pl.BlockSpec((None, size, size), lambda i: (i, 0, 0)), pl.BlockSpec((None, size), lambda i: (i, 0))],
-        out_specs=[pl.BlockSpec((None, size), lambda i: (i, 0)), pl.BlockSpec((None, size), lambda i: (i, 0))],
-        interpret=interpret,
-        **extra,
-    )(c, v)
+    col, v_out = _kernel_call(n, row_gather, interpret)(c, v)
     col = col[:, :n]
     assigned = jnp.take_along_axis(cost, col[:, :, None], axis=2)[:, :, 0]
     return col, assigned, v_out[:, :n]

@@ -129,13 +129,13 @@ def test_bad_arguments_raise():
 @pytest.mark.parametrize(("n", "row_gather"), [(1, "mask"), (30, "mask"), (30, "load"), (MAX_N, "mask")])
 def test_lowers_to_triton(n, row_gather):
     """The compiled path lowers through Pallas's Triton backend (no GPU needed to lower; compiling and running
-    the Triton kernel is left to a GPU), also under vmap, where the batch becomes a second grid axis."""
+    the Triton kernel is left to a GPU), also under vmap, whose batch is folded into the one grid axis."""
     f = jax.jit(lambda c, v: assignment_cost_pallas(c, v, interpret=False, row_gather=row_gather))
     text = f.trace(jnp.zeros((16, n, n)), jnp.zeros((16, n))).lower(lowering_platforms=("cuda",)).as_text()
     assert "__gpu$xla.gpu.triton" in text and "grid_x = 16" in text
     g = jax.jit(jax.vmap(lambda c: assignment_cost_pallas(c, None, interpret=False)))
     text = g.trace(jnp.zeros((8, 2, n, n))).lower(lowering_platforms=("cuda",)).as_text()
-    assert "grid_x = 2 : i32, grid_y = 8" in text
+    assert "grid_x = 16 : i32, grid_y = 1 : i32" in text
 
 
 def test_scene_solve_assignment_impls_agree():

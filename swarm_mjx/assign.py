@@ -124,8 +124,19 @@ _ARR_ROUNDS = 4  # parallel augmenting-row-reduction rounds before the loop (O(n
 _AUG_FLIPS = 4  # path edges flipped per loop trip (the first ones in the trip that finds the sink)
 
 
+def _take(x: jax.Array, ix: jax.Array) -> jax.Array:
+    """``x[ix]`` for an index vector ``ix`` (``_arr_round``'s gathers; ``assign_pallas`` passes a gather-free one)."""
+    return x[ix]
+
+
 def _arr_round(
-    c: jax.Array, u: jax.Array, v: jax.Array, col4row: jax.Array, row4col: jax.Array
+    c: jax.Array,
+    u: jax.Array,
+    v: jax.Array,
+    col4row: jax.Array,
+    row4col: jax.Array,
+    take=_take,
+    rows: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """One augmenting row reduction (LAPJV) round for all free rows at once.
 
@@ -138,11 +149,12 @@ def _arr_round(
     Invariant (given it on entry): all reduced costs ``c - u - v >= 0`` and matched
     edges are tight, since ``v`` only decreases, each changed ``v[j]`` belongs to a newly
     matched edge, and a new row's ``u`` is its minimum over the pre-round ``v``.
-    O(n^2) vectorised work, no loop.
+    O(n^2) vectorised work, no loop. ``take(x, ix)``: ``x[ix]``; ``rows``: the rows that take part (default
+    all; padding rows are left out, padding columns hold ``+inf``).
     """
     n = c.shape[0]
     idx = jnp.arange(n, dtype=jnp.int32)
-    free_row = col4row < 0
+    free_row = (col4row < 0) if rows is None else (col4row < 0) & rows
     free_col = row4col < 0
     r = c - v[None, :]
     u1 = jnp.min(r, axis=1)
@@ -155,18 +167,19 @@ def _arr_round(
     # Free minimiser first at or after index i (cyclically), so tied rows spread over distinct columns.
     rot = (idx[None, :] - idx[:, None]) % n
     jf = (idx + jnp.min(jnp.where(free_tie, rot, n + rot), axis=1)) % n
-    vj1 = v[j1]
+    vj1 = take(v, j1)
     vj1_new = vj1 - (u2 - u1)
     lowers = (vj1_new < vj1) & jnp.isfinite(vj1_new)  # n == 1: u2 = inf, never lowers
     tie = (u2 == u1) & ~lowers
-    jc = jnp.where(tie, jnp.where(jnp.any(free_tie, axis=1), jf, jnp.where(free_col[j1], j1, j2)), j1)
+    any_free_tie = jnp.max(free_tie.astype(jnp.int32), axis=1) > 0
+    jc = jnp.where(tie, jnp.where(any_free_tie, jf, jnp.where(take(free_col, j1), j1, j2)), j1)
     claim = free_row[:, None] & (jc[:, None] == idx[None, :])  # [row, col]
     winner = jnp.min(jnp.where(claim, idx[:, None], n), axis=0).astype(jnp.int32)  # [col]; n: none
-    won = free_row & (winner[jc] == idx)
+    won = free_row & (take(winner, jc) == idx)
     has_w = winner < n
     w = jnp.minimum(winner, n - 1)
-    v_new = jnp.where(has_w & lowers[w] & (j1[w] == idx), vj1_new[w], v)
-    lost = (col4row >= 0) & has_w[jnp.maximum(col4row, 0)]  # evicted: its column was claimed
+    v_new = jnp.where(has_w & take(lowers, w) & (take(j1, w) == idx), take(vj1_new, w), v)
+    lost = (col4row >= 0) & take(has_w, jnp.maximum(col4row, 0))  # evicted: its column was claimed
     col4row_new = jnp.where(won, jc, jnp.where(lost, -1, col4row)).astype(jnp.int32)
     row4col_new = jnp.where(has_w, winner, row4col).astype(jnp.int32)
     u_new = jnp.where(won, jnp.where(lowers, u2, u1), u)

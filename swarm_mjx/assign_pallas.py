@@ -9,16 +9,17 @@ with the matrix on chip, and no trip ever leaves the device. The JAX version sta
 
 Algorithm (per program)
 -----------------------
-The Jonker-Volgenant / Crouse (2016) method, as in ``swarm_mjx.assign`` but without its augmenting row
-reduction rounds (they exist there to save loop trips, which cost nothing extra here):
+The Jonker-Volgenant / Crouse (2016) method, as in ``swarm_mjx.assign``:
 
 1. NaN / +inf entries become ``+M``, -inf ``-M`` with ``M = 2 n (max|finite| + 1)`` (as ``assign._sanitize``).
 2. Start: cold, JV's column reduction and reduction transfer (``v = column minima``, each column to its
    first argmin row unless taken, matched rows raise ``u``); or warm, from given column duals ``v``
-   (shifted to ``min v = 0``) with ``u = min_j (c - v)``, each column matched to the first row whose first
-   minimiser it is (a tight edge). Warm where every real entry of ``v_init`` is finite, else cold (NaN
-   duals: a cold start), as ``assignment_cost_warm``.
-3. ``lax.fori_loop`` over rows; for each still-free row a ``lax.while_loop`` Dijkstra search over reduced
+   (shifted to ``min v = 0``) with ``u = min_j (c - v)`` and nothing matched. Warm where every real entry of
+   ``v_init`` is finite, else cold (NaN duals: a cold start), as ``assignment_cost_warm``.
+3. ``assign._ARR_ROUNDS`` parallel augmenting row reduction rounds: ``assign._arr_round`` itself, its
+   gathers passed in as one-hot reductions. They halve the rows left free for the search (Euclidean
+   n = 30: 12.3 -> 5.2 cold, 30 -> 3.4 warm), and with them the search trips (99 -> 72 cold, 81 -> 28 warm).
+4. ``lax.fori_loop`` over rows; for each still-free row a ``lax.while_loop`` Dijkstra search over reduced
    costs ``c - u - v``, one column into the tree per trip (ties: free columns first, then the lowest
    index), then the dual update and a second ``while_loop`` that flips the path back to the root.
 
@@ -33,7 +34,8 @@ Padding
 ``n`` is padded to ``N = max(8, next power of two)`` (Triton block shapes are powers of two); ``n <= 64``
 (``MAX_N``), else ``ValueError``. Pad rows are never searched, pad columns start inside every search tree
 (never chosen, never free) and are masked out of every reduction; their entries hold the large finite cost
-``4 M``, so even unmasked they could not win a minimum, and no inf/NaN arithmetic happens on them.
+``4 M``, so even unmasked they could not win a minimum (in the row reduction rounds, ``+inf``: never a
+minimiser; the NaNs that makes in pad lanes are always selected away by a ``where``).
 
 Triton constraints respected (so that ``interpret=False`` can compile on a GPU)
 --------------------------------------------------------------------------------
@@ -65,6 +67,8 @@ import numpy as np
 from jax import lax
 from jax.experimental import pallas as pl
 
+from swarm_mjx import assign
+
 __all__ = ["MAX_N", "assignment_cost_pallas"]
 
 MAX_N = 64
@@ -81,6 +85,14 @@ def padded_size(n: int) -> int:
 def _pick(x: jax.Array, at: jax.Array) -> jax.Array:
     """``x[k]`` for the one-hot mask ``at = iota == k`` (no dynamic index into a vector)."""
     return jnp.sum(jnp.where(at, x, jnp.zeros((), x.dtype)))
+
+
+def _gather(x: jax.Array, ix: jax.Array) -> jax.Array:
+    """``x[ix]`` for an index vector ``ix`` as a 2-D one-hot reduction (no gather in Triton)."""
+    hit = ix[:, None] == lax.broadcasted_iota(jnp.int32, (ix.shape[0], x.shape[0]), 1)
+    if x.dtype == jnp.bool_:
+        return jnp.max(jnp.where(hit, x[None, :].astype(jnp.int32), 0), axis=1) > 0
+    return jnp.sum(jnp.where(hit, x[None, :], jnp.zeros((), x.dtype)), axis=1)
 
 
 class _Search(NamedTuple):
@@ -132,23 +144,21 @@ def _kernel(cost_ref, v_ref, col_ref, v_out_ref, *, n: int, row_gather: str):
     u_c = jnp.where((c4r_c >= 0) & (mu < _INF), mu, 0.0)
     v_c = v_c - jnp.sum(jnp.where(owns, u_c[:, None], 0.0), axis=0)
 
-    # Warm start from the given column duals (any finite ones); each column then goes to the first row
-    # (lowest index) whose first minimiser it is: a tight edge, so the matching is a valid start. Where the
-    # duals are a previous solve's of a similar matrix, most rows get their old column back.
+    # Warm start from the given column duals (any finite ones), nothing matched (assign._warm_start).
     v_in = v_ref[...].astype(f32)
     warm = jnp.min(jnp.where(jnp.isfinite(v_in) | ~real, 1, 0)) > 0  # no reduce_and in Triton
     v_w = jnp.where(real & warm, v_in - jnp.min(jnp.where(real, v_in, _INF)), 0.0)
-    r_w = jnp.where(real_c, c - v_w[None, :], _INF)
-    u_w = jnp.where(real, jnp.min(r_w, axis=1), 0.0)
-    claims = cols2 == jnp.min(jnp.where(real2 & (r_w == u_w[:, None]), cols2, size), axis=1)[:, None]
-    r4c_w = jnp.min(jnp.where(claims, rows2, size), axis=0)
-    c4r_w = jnp.max(jnp.where(claims & (r4c_w[None, :] == rows2), cols2, -1), axis=1)
-    r4c_w = jnp.where(r4c_w < size, r4c_w, -1)
+    u_w = jnp.where(real, jnp.min(jnp.where(real_c, c - v_w[None, :], _INF), axis=1), 0.0)
 
     u0 = jnp.where(warm, u_w, u_c)
     v0 = jnp.where(warm, v_w, v_c)
-    c4r0 = jnp.where(warm, c4r_w, c4r_c)
-    r4c0 = jnp.where(warm, r4c_w, r4c_c)
+    c4r0 = jnp.where(warm, -1, c4r_c)
+    r4c0 = jnp.where(warm, -1, r4c_c)
+    # The JAX version's augmenting row reduction rounds (assign._arr_round), its gathers one-hot reductions;
+    # pad columns at +inf are never claimed, pad rows never take part.
+    c_inf = jnp.where(real2, c, _INF)
+    for _ in range(assign._ARR_ROUNDS):
+        u0, v0, c4r0, r4c0 = assign._arr_round(c_inf, u0, v0, c4r0, r4c0, take=_gather, rows=real)
 
     def solve_row(cur, carry):
         u, v, col4row, row4col = carry

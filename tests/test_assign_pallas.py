@@ -15,9 +15,13 @@ _solve = jax.jit(assignment_cost_pallas, static_argnames=("interpret", "row_gath
 
 
 def _families(rng, n: int) -> np.ndarray:
-    """[12, n, n]: random, Euclidean, tie-rich integer and degenerate matrices."""
+    """[14, n, n]: random, Euclidean, tie-rich integer and degenerate matrices, and two where every row
+    prefers the same few columns (long claim/evict chains in the row reduction rounds)."""
     half = rng.uniform(size=(n, n))
     half[1::2] = half[0]
+    hot = rng.integers(0, 3, size=(n, n)) + 5.0
+    hot[:, : min(n, 3)] = rng.integers(0, 3, size=(n, min(n, 3)))
+    graded = np.add.outer(rng.uniform(size=n), np.sort(rng.uniform(size=n))) + rng.uniform(0, 1e-3, (n, n))
     mats = [
         rng.uniform(size=(n, n)),
         rng.normal(size=(n, n)),
@@ -31,6 +35,8 @@ def _families(rng, n: int) -> np.ndarray:
         np.tile(rng.integers(0, 3, size=(1, n)), (n, 1)),
         np.tile(rng.uniform(size=(n, 1)), (1, n)),  # duplicate columns
         half,
+        hot,
+        graded,
     ]
     return np.stack(mats).astype(np.float32)
 

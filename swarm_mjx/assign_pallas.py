@@ -47,11 +47,14 @@ Triton constraints respected (so that ``interpret=False`` can compile on a GPU)
   ``where(x == min, iota, N)``. The matrix row of the row being scanned is either a one-hot masked sum of the
   on-chip matrix (``row_gather="mask"``, the default) or a dynamic-slice load ``cost_ref[pl.ds(i, 1), :]``
   re-sanitised on the fly (``row_gather="load"``, O(N) per trip from L1/L2 instead of O(N^2) on chip).
-- Only ``where``, ``min``, ``max``, ``sum``, comparisons and arithmetic on vectors; ``fori_loop`` /
-  ``while_loop`` with tuple carries; no sort, scatter, ``nonzero`` or ``argmin`` primitive.
+- Only ``where``, ``min``, ``max``, ``sum``, comparisons and arithmetic on vectors (``any`` / ``all`` are
+  integer max / min reductions: Pallas's Triton backend has no ``reduce_or`` / ``reduce_and``);
+  ``fori_loop`` / ``while_loop`` with tuple carries; no sort, scatter, gather, ``nonzero`` or ``argmin``.
 
-Not verified without a GPU (the CPU runs the kernel in Pallas interpret mode only): that Triton lowers it
-(boolean vectors in loop carries, the 2-D axis-0 reductions, the ``(1, N)`` dynamic-slice load), the
+Verified on the CPU: the results in interpret mode (``tests/test_assign_pallas.py``, against scipy) and that
+the compiled path lowers through Pallas's Triton backend to a Triton module (``lowering_platforms=("cuda",)``
+needs no GPU; ``test_lowers_to_triton``). Not verified without a GPU: Triton's own compilation of that module
+(layouts for the boolean loop carries and the 2-D axis-0 reductions, the ``(1, N)`` dynamic-slice load), the
 register pressure at ``N = 64`` (a 64 x 64 float32 block is 16 KiB per program), the best ``num_warps``
 (``NUM_WARPS``), and the speed (target: >= 5M solves/s for 30 x 30 at B = 4096).
 """

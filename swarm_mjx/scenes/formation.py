@@ -112,7 +112,7 @@ class Formation(SwarmEnv):
         return assignment_carry0(self.config, (2, self.n_agents // 2))
 
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
-        assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config.assignment_unroll)
+        assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config)
         assigned = assigned.reshape(-1)
         success = jnp.all(assigned < self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight

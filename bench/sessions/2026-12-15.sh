@@ -3,7 +3,8 @@
 # the time left of TOTAL_S (a call may run 600 s). Results land in $OUT as they come.
 #   PART=1: coverage-30 sparse at 4096 envs with every exact lever ("fast") and bfloat16, beside the code
 #           before the speed work ("main"), then soccer, dense and the MLP peer with the fast settings.
-#   PART=2: each lever alone; formation; 1024 envs; minibatch count; sparsemax; XLA command buffers.
+#   PART=2: the Pallas assignment kernel (#19); each training lever alone; formation; 1024 envs; minibatch
+#           count; sparsemax; XLA command buffers.
 set -u
 OUT=${OUT:-bench/results/session}
 TOTAL_S=${TOTAL_S:-560}
@@ -33,6 +34,10 @@ if [ "$PART" = 1 ]; then
   step peer 60 $TT --scenes coverage --attentions mlp --settings fast --num-envs 4096 --no-peer --no-phases \
     --out "$OUT/tt_peer.json"
 else
+  step pallas 150 python3 bench/env_throughput.py --suites levers --steps 50 --out "$OUT/env_pallas.json" --only \
+    "assignment alone, unroll 1" "assignment alone, pallas" "assignment alone, pallas, row_gather='load'" \
+    "assignment alone, pallas, warm start" "assignment alone, unroll 1, warm start" \
+    "velocity + substep_unroll=10 + assignment_unroll=8 + warm" "assignment_impl='pallas'"
   step levers 300 $TT --scenes coverage --attentions sparse --settings +fold +pairwise +remat +one-forward \
     fast-noremat --num-envs 4096 --no-peer --no-phases --out "$OUT/tt_levers.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast fast-bf16 --num-envs 4096 \

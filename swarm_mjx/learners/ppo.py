@@ -6,6 +6,8 @@ import dataclasses
 import functools
 from typing import Literal
 
+import jax.numpy as jnp
+
 from swarm_mjx import ppo, sharding
 from swarm_mjx.learners.base import Learner, LearnerSpec, check_positive
 from swarm_mjx.nn import SwarmGNN, make_network
@@ -19,6 +21,9 @@ class GNNConfig:
     """Attention normaliser: the paper's adaptive sparse one, softmax (dense-Att) or plain sparsemax."""
     hidden: int = 128
     """Width of the network's MLPs (the paper: 128)."""
+    activations: Literal["float32", "bfloat16"] = "float32"
+    """Dtype of the network's activations; parameters, optimizer state, attention normalisers, log-probs
+    and losses stay float32 (``SwarmGNN.dtype``)."""
 
     @property
     def label(self) -> str:
@@ -31,7 +36,10 @@ class GNNConfig:
     def build(self, env) -> SwarmGNN:
         """The GNN for ``env``'s action count; multi-relational (a relation per team pair) where it has teams."""
         self.validate()
-        return make_network(self.attention, env.num_actions, multi_relational=env.num_teams > 1, hidden=self.hidden)
+        dtype = None if self.activations == "float32" else jnp.dtype(self.activations)
+        return make_network(
+            self.attention, env.num_actions, multi_relational=env.num_teams > 1, hidden=self.hidden, dtype=dtype
+        )
 
 
 def validate(config: ppo.PPOConfig) -> None:

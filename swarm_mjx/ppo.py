@@ -51,8 +51,8 @@ class PPOConfig:
     """Rewards are multiplied by this for learning (logged rewards stay raw): returns of O(1) keep the
     value loss from swamping the shared trunk's clipped gradient."""
     final_value_fraction: float = 0.125
-    """Per rollout step, the value of the episode's final observation is computed for at most this
-    fraction of the envs (the ones whose episode ended; a step where more ended computes all). 1.0: the
+    """Per rollout step, the values of the final observations of the envs whose episode ended are computed
+    in chunks of this fraction of the envs (``final_values``; one chunk unless more ended). 1.0: the
     network runs on every env's final observation, a second forward per step."""
 
     stagger_episodes: bool = True
@@ -219,10 +219,10 @@ class Phases(NamedTuple):
 
 
 def final_values(apply_fn, params, final_obs, done, capacity: int) -> jax.Array:
-    """Values ``[B, N]`` of ``final_obs`` where ``done`` [B] (anything elsewhere), at the cost of
-    ``capacity`` envs rather than B: the done envs are gathered into a batch of that size, evaluated and
-    scattered back. A step with more than ``capacity`` done envs evaluates all B instead, so the values of
-    done envs are always those of the network (up to float rounding between batch sizes)."""
+    """Values ``[B, N]`` of ``final_obs`` where ``done`` [B] (0 elsewhere), at the cost of ``capacity`` envs
+    per chunk rather than B: the done envs are gathered in chunks of that size, evaluated and scattered back,
+    as many chunks as there are done envs (usually one). No ``lax.cond``: under ``vmap`` (seeds) a cond
+    becomes a select that would run both branches; a ``while_loop`` runs the largest member's chunk count."""
     num_envs = done.shape[0]
 
     def value_of(obs):
@@ -230,16 +230,16 @@ def final_values(apply_fn, params, final_obs, done, capacity: int) -> jax.Array:
 
     if capacity >= num_envs:
         return value_of(final_obs)
+    rank = jnp.cumsum(done) - 1  # each done env's position among the done ones
 
-    def compact(_):
-        (idx,) = jnp.nonzero(done, size=capacity, fill_value=0)
-        values = value_of(jax.tree.map(lambda x: x[idx], final_obs))
-        # Padding slots repeat env 0: write the real ones last-wins by scattering them only where done.
-        keep = done[idx]
-        out = jnp.zeros((num_envs, values.shape[-1]), values.dtype)
-        return out.at[jnp.where(keep, idx, num_envs)].set(values, mode="drop")
+    def chunk(carry):
+        start, out = carry
+        (idx,) = jnp.nonzero(done & (rank >= start), size=capacity, fill_value=num_envs)  # padding: out of range
+        values = value_of(jax.tree.map(lambda x: x[jnp.minimum(idx, num_envs - 1)], final_obs))
+        return start + capacity, out.at[idx].set(values, mode="drop")
 
-    return jax.lax.cond(done.sum() <= capacity, compact, lambda _: value_of(final_obs), None)
+    out = jnp.zeros((num_envs, final_obs.self.shape[1]), jnp.float32)
+    return jax.lax.while_loop(lambda c: c[0] < done.sum(), chunk, (jnp.zeros((), rank.dtype), out))[1]
 
 
 def rollout(runner: RunnerState, env, apply_fn, num_steps: int, final_value_capacity: int | None = None):

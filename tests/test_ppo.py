@@ -174,10 +174,10 @@ def test_learning_floor_coverage_3(dtype):
     assert trained > 0.75 * random_rps, (trained, random_rps)
 
 
-@pytest.mark.parametrize("capacity", [1, 3, 8], ids=["fallback", "compact", "all"])
+@pytest.mark.parametrize("capacity", [1, 3, 8], ids=["chunks-of-1", "chunks-of-3", "all"])
 def test_rollout_next_value_is_the_value_of_the_final_observation(capacity):
     """One forward per step: ``next_value`` is V(final_obs) at every step, whether it comes from the next
-    step's forward (episode goes on), the compacted evaluation of the done envs, or the full fallback."""
+    step's forward (episode goes on) or the chunked evaluation of the done envs (one chunk, several, all)."""
     env = swarm_mjx.make("coverage", n_agents=3, episode_length=3)  # episodes end inside the rollout
     cfg = ppo.PPOConfig(num_envs=8, num_steps=7, num_minibatches=2, total_steps=8 * 7, stagger_episodes=False)
     net = make_network("sparse", hidden=32)
@@ -193,7 +193,7 @@ def test_rollout_next_value_is_the_value_of_the_final_observation(capacity):
     _, traj, states = jax.jit(lambda r: ppo.rollout(r, tr.env, net.apply, cfg.num_steps, capacity))(runner)
     done = np.asarray(traj.done)
     assert done.any() and not done.all(axis=1).all()  # some steps end some episodes
-    if capacity == 3:  # both branches: steps where 3 envs end (compacted) and where 5 do (all evaluated)
+    if capacity == 3:  # steps where 3 envs end (one chunk) and where 5 do (two chunks)
         assert set(done.sum(1)) == {0, 3, 5}
     final_obs = states.info["final_obs"]
     expected = jax.jit(jax.vmap(jax.vmap(lambda o: net.apply(runner.params, o)[1])))(final_obs)

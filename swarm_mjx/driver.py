@@ -227,18 +227,9 @@ def finish(run_dir: Path, cfg: Config, env, network, state) -> None:
     params = jax.tree.map(lambda x: x[0], state.params)
     key = jax.random.PRNGKey(cfg.run.seed + 1)
     ev = evaluate.evaluate(env, network, params, key, cfg.run.eval_episodes)
-    attention, final_pos = ev.pop("attention"), ev.pop("final_pos")
+    attention, heads, final = ev.pop("attention"), ev.pop("head_attention"), ev.pop("final")
     runs.write_json(run_dir / "eval.json", ev)
-    np.save(run_dir / "attention.npy", attention)
-    order, bounds = env.agent_groups(final_pos)
-    sparsity = float((attention[np.ix_(order, order)] == 0).mean())
-    runs.plot_attention(
-        attention,
-        order,
-        bounds,
-        run_dir / "attention.png",
-        f"{cfg.env.scene} {cfg.network.label}: mean last-hop attention (zeros {sparsity:.0%})",
-    )
+    plot_attention(run_dir, cfg, env, attention, heads, final)
     print("eval:", {k: round(v, 4) if isinstance(v, float) else v for k, v in ev.items()}, flush=True)
     if cfg.run.video:
         try:
@@ -247,6 +238,22 @@ def finish(run_dir: Path, cfg: Config, env, network, state) -> None:
         except RuntimeError as err:  # no GL backend: the run itself is safe; say how to fix it
             print(f"video skipped: {err}", flush=True)
     print(f"run folder: {run_dir}", flush=True)
+
+
+def plot_attention(run_dir: Path, cfg: Config, env, attention, heads, final) -> None:
+    """attention.npy and attention.png (the mean last-hop graph [N, N]); where the network has them,
+    attention_heads.npy and attention_heads.png (every hop, relation and head [L, R, H, N, N]); agents
+    grouped by the scene's ``agent_groups`` at the episode's last frame ``final``."""
+    np.save(run_dir / "attention.npy", attention)
+    order, bounds = env.agent_groups(final)
+    sparsity = float((attention[np.ix_(order, order)] == 0).mean())
+    label = f"{cfg.env.scene} {cfg.network.label}"
+    title = f"{label}: mean last-hop attention (zeros {sparsity:.0%})"
+    runs.plot_attention(attention, order, bounds, run_dir / "attention.png", title)
+    if heads is not None:
+        np.save(run_dir / "attention_heads.npy", heads)
+        title = f"{label}: attention per hop, relation and head (episode mean)"
+        runs.plot_attention_heads(heads, order, bounds, run_dir / "attention_heads.png", title)
 
 
 def film(env, network, params, path: Path, key, steps: int | None = None) -> Path:

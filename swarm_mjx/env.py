@@ -267,9 +267,10 @@ class SwarmEnv:
         """[N] bool, team 0: the side rewards are logged from (soccer's are zero-sum: a mean over both is 0)."""
         return np.asarray(self.team) == 0
 
-    def agent_groups(self, final_pos) -> tuple[np.ndarray, list[int]]:
+    def agent_groups(self, final: Snapshot) -> tuple[np.ndarray, list[int]]:
         """Agents grouped for plots: (an order [N] of the agents, the group boundaries in that order).
-        By team here; a scene whose groups form during the episode uses ``final_pos`` [N, 2]."""
+        By team here; a scene whose groups form during the episode uses ``final``, the episode's last
+        ``Snapshot`` (world frame: agents, landmarks, ball)."""
         team = np.asarray(self.team)
         order = np.argsort(team, kind="stable")
         return order, [int(b) + 1 for b in np.flatnonzero(np.diff(team[order]))]

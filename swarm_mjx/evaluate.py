@@ -16,7 +16,7 @@ def _episodes(env, act, key, num_episodes: int) -> dict[str, Any]:
     """Run ``num_episodes`` envs, one episode each (no auto-reset), with ``act(obs, key) -> actions``.
 
     Returns per-step records [T, E] of reward mean over team 0's agents (soccer's rewards are zero-sum),
-    alive mask and metrics, plus the attention and positions [T, E, N, ...] where ``act`` returns one.
+    alive mask and metrics, the attention where ``act`` returns one, and ``qpos``, ``mocap_pos`` [T, E, ...].
     """
     roll = acting.rollout(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
     return {
@@ -24,8 +24,23 @@ def _episodes(env, act, key, num_episodes: int) -> dict[str, Any]:
         "alive": roll.alive,
         "metrics": roll.metrics,
         "attention": roll.attention,
-        "pos": roll.pos,
+        "qpos": roll.qpos,
+        "mocap_pos": roll.mocap_pos,
     }
+
+
+def _policy_with_heads(network, params) -> acting.Policy:
+    """The greedy policy, its attention ``(comm_graph [E, N, N], per-head weights of env 0 or None)``: the
+    network's ``aux["agent_attention"]`` [L, R, H, N, N] (every hop, relation and head) where it has one.
+    Env 0's forward is run a second time for it, so the rollout keeps one env's weights, not E's."""
+    greedy = acting.greedy_policy(network, params)
+
+    def policy(obs, key):
+        actions, graph = greedy(obs, key)
+        _, _, aux = network.apply(params, jax.tree.map(lambda x: x[0], obs))
+        return actions, (graph, aux.get("agent_attention"))
+
+    return policy
 
 
 def _ended(rec: dict, metric: str) -> np.ndarray:
@@ -39,10 +54,12 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     Returns each of the scene's ``outcomes`` as a rate under its evaluation name (coverage, formation:
     ``success_rate``; soccer, one network playing both sides: ``goal_red``, ``goal_blue`` and the
     scene's ``no_outcome``, ``draw``), ``reward_per_step`` (mean over the steps each episode lived),
-    ``episode_length``, ``attention``: the mean communication graph [N, N] of episode 0, and ``final_pos``
-    [N, 2]: that episode's last agent positions (to group agents in plots).
+    ``episode_length``, ``attention``: the mean communication graph [N, N] of episode 0,
+    ``head_attention``: that episode's mean weights per hop, relation and head [L, R, H, N, N] (None for a
+    network without them; ``attention`` is its last hop, mean over heads, summed over relations), and
+    ``final``: that episode's last ``Snapshot`` in the world frame (to group agents in plots).
     """
-    rec = _episodes(env, acting.greedy_policy(network, params), key, num_episodes)
+    rec = _episodes(env, _policy_with_heads(network, params), key, num_episodes)
     alive = rec["alive"].astype(np.float64)  # [T, E]
     out: dict[str, Any] = {
         "episodes": num_episodes,
@@ -53,9 +70,12 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     out.update({name: float(e.mean()) for name, e in ended.items()})
     if env.no_outcome is not None:
         out[env.no_outcome] = float((1 - sum(ended.values())).mean())
-    att, live0 = rec["attention"][:, 0], rec["alive"][:, 0]
-    out["attention"] = att[live0].mean(0)  # [N, N], episode 0
-    out["final_pos"] = rec["pos"][int(live0.sum()) - 1, 0]  # [N, 2], for grouping agents in plots
+    (graph, heads), live0 = rec["attention"], rec["alive"][:, 0]
+    out["attention"] = graph[:, 0][live0].mean(0)  # [N, N], episode 0
+    out["head_attention"] = None if heads is None else heads[live0].mean(0)  # [L, R, H, N, N]
+    last = int(live0.sum()) - 1
+    qpos, mocap = rec["qpos"][last, 0], rec["mocap_pos"][last, 0]
+    out["final"] = jax.device_get(env.snapshot(qpos, np.zeros(env.mj_model.nv, qpos.dtype), mocap))
     return out
 
 

@@ -23,7 +23,9 @@ Observation of each agent: a flat float32 vector ``Box(-inf, inf, (D,))``, D = 4
     [4:4+M*F]  entities: the M entities' features, row-major [M, F] (entity 0 first)
                coverage:  M = N landmarks,  F = 2: landmark position minus own position
                formation: M = 1 landmark,   F = 2: landmark position minus own position
-               soccer:    M = 3 (ball, own goal, opponent goal), F = 2: position minus own, mirrored frame
+               soccer:    M = 3 (ball, own goal, opponent goal), F = 5: position minus own (mirrored frame),
+                          then the entity's type as a one-hot (ball, own goal, opponent goal); with
+                          ``entity_types=False`` F = 2, the position alone
 
 That is ``concat(obs.self[i], obs.entities[i].ravel())`` of the MJX env's ``Obs`` (see ``flatten_obs``).
 No team one-hot: coverage and formation have one team, and soccer's mirrored frame exists so that one

@@ -209,6 +209,16 @@ def plot_learning_curve(rows: list[dict], path: Path, title: str, keys: tuple[st
     plt.close(fig)
 
 
+def _heatmap(ax, a: np.ndarray, boundaries: list[int], title: str, vmax=None):
+    """One [N, N] attention panel (already reordered) with the group boundaries drawn in white."""
+    im = ax.imshow(a, cmap="viridis", vmin=0, vmax=vmax)
+    for b in boundaries:
+        ax.axhline(b - 0.5, color="w", lw=1)
+        ax.axvline(b - 0.5, color="w", lw=1)
+    ax.set_title(title, fontsize=9)
+    return im
+
+
 def plot_attention(attention: np.ndarray, order: np.ndarray, boundaries: list[int], path: Path, title: str) -> None:
     """Heatmap of a mean attention matrix [N, N] with agents reordered by ``order`` and team boundaries drawn."""
     import matplotlib
@@ -216,16 +226,48 @@ def plot_attention(attention: np.ndarray, order: np.ndarray, boundaries: list[in
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    a = np.asarray(attention)[np.ix_(order, order)]
     fig, ax = plt.subplots(figsize=(4.6, 4.0))
-    im = ax.imshow(a, cmap="viridis", vmin=0)
-    for b in boundaries:
-        ax.axhline(b - 0.5, color="w", lw=1)
-        ax.axvline(b - 0.5, color="w", lw=1)
+    im = _heatmap(ax, np.asarray(attention)[np.ix_(order, order)], boundaries, title)
     ax.set_xlabel("attended agent j")
     ax.set_ylabel("agent i")
-    ax.set_title(title, fontsize=9)
     fig.colorbar(im, ax=ax)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+RELATIONS = {1: ("all",), 2: ("teammates", "opponents")}
+"""The GNN's relation names by relation count (``swarm_mjx.nn.attention.relation_masks``'s order)."""
+
+
+def plot_attention_heads(
+    heads: np.ndarray, order: np.ndarray, boundaries: list[int], path: Path, title: str
+) -> np.ndarray:
+    """One heatmap per hop (rows) and relation x head (columns) of ``heads`` [L, R, H, N, N], agents reordered
+    by ``order`` with the group boundaries drawn, on one colour scale. Returns the panels as drawn
+    [L, R * H, N, N] (column r * H + h: relation r, head h)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    heads = np.asarray(heads)
+    n_hops, n_rel, n_heads = heads.shape[:3]
+    panels = heads[..., order, :][..., order].reshape(n_hops, n_rel * n_heads, *heads.shape[-2:])
+    names = RELATIONS.get(n_rel, tuple(f"relation {r}" for r in range(n_rel)))
+    fig, axes = plt.subplots(
+        n_hops, n_rel * n_heads, figsize=(2.3 * n_rel * n_heads + 0.8, 2.3 * n_hops + 0.6), squeeze=False
+    )
+    vmax = max(float(panels.max()), 1e-9)
+    for hop, col in np.ndindex(n_hops, n_rel * n_heads):
+        r, h = divmod(col, n_heads)
+        ax = axes[hop, col]
+        name = f"hop {hop + 1}, {names[r]}, head {h + 1}\nzeros {(heads[hop, r, h] == 0).mean():.0%}"
+        im = _heatmap(ax, panels[hop, col], boundaries, name, vmax)
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.colorbar(im, ax=axes, shrink=0.8)
+    fig.suptitle(title, fontsize=10)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return panels

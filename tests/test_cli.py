@@ -37,7 +37,15 @@ def smoke_run(tmp_path_factory):
 
 def test_smoke_run_writes_every_file(smoke_run):
     out, stdout = smoke_run
-    for name in ("config.json", "metrics.jsonl", "learning_curve.png", "attention.png", "eval.json", "rollout.mp4"):
+    for name in (
+        "config.json",
+        "metrics.jsonl",
+        "learning_curve.png",
+        "attention.png",
+        "attention_heads.png",
+        "eval.json",
+        "rollout.mp4",
+    ):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert any((out / "tb").iterdir())
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]

@@ -14,6 +14,7 @@ import swarm_mjx
 from swarm_mjx import wrappers
 from swarm_mjx.cpu import CpuEnv
 from swarm_mjx.env import Snapshot
+from swarm_mjx.nn import make_network
 from swarm_mjx.scenes import compose
 
 
@@ -106,10 +107,11 @@ def test_jit_once_shapes_and_finite(scene):
     jstep = jax.jit(step)
     state = jax.jit(env.reset)(jax.random.PRNGKey(0))
     n, m = env.n_agents, {"coverage": env.n_agents, "formation": 1, "soccer": 3}[scene]
+    f = 5 if scene == "soccer" else 2  # soccer: relative position and the entity-type one-hot
     for st in rollout(env, jstep, state, jax.random.PRNGKey(1), 12):
         obs, state = st.obs, st
         assert obs.self.shape == (n, 4) and obs.self.dtype == jnp.float32
-        assert obs.entities.shape == (n, m, 2) and obs.entities.dtype == jnp.float32
+        assert obs.entities.shape == (n, m, f) and obs.entities.dtype == jnp.float32
         assert obs.adjacency.shape == (n, n) and obs.adjacency.dtype == jnp.bool_
         assert obs.team.shape == (n,)
         assert state.reward.shape == (n,) and state.reward.dtype == jnp.float32
@@ -267,6 +269,25 @@ def test_formation_perfect_formation_succeeds_and_near_miss_does_not():
         np.testing.assert_allclose(terms["formation"], -0.15 / 20, rtol=1e-4)
 
 
+def test_formation_agent_groups_by_distance_to_the_landmark():
+    """The plots' inner and outer teams are the reward's: nearest the landmark, not the origin. Here the
+    two orderings differ (agent 1 sits on the origin, far from the landmark; agents 0 and 2 beside it)."""
+    env = swarm_mjx.make("formation", n_agents=4)
+    centre = np.array([0.5, 0.5])
+    pos = np.array([[0.6, 0.6], [0.0, 0.0], [0.5, 0.4], [-0.9, -0.9]])
+    by_origin = np.argsort(np.linalg.norm(pos, axis=-1))
+    assert set(by_origin[:2]) == {1, 2}  # the old grouping would put agent 1 in the inner team
+    order, bounds = env.agent_groups(snap_of(env, pos, centre[None]))
+    assert bounds == [2] and sorted(order) == [0, 1, 2, 3]
+    assert set(order[:2]) == {0, 2} and set(order[2:]) == {1, 3}
+    # The reward's teams: the inner group on the inner ring and the outer group on the outer one succeed.
+    inner, outer = (np.asarray(t) for t in env.targets(jnp.asarray(centre, jnp.float32)))
+    placed = pos.copy()
+    placed[order[:2]], placed[order[2:]] = inner, outer
+    _, done, metrics = first_step_task(env)(*[snap_of(env, placed, centre[None])] * 2)
+    assert bool(done) and metrics["success"] == 1.0
+
+
 def formation_oracle(env, pos, centre) -> float:
     """The formation reward by hand: split by distance to the landmark, then scipy within each team."""
     m = env.n_agents // 2
@@ -335,6 +356,31 @@ def test_soccer_mirrored_observations():
     np.testing.assert_allclose(obs.entities[0, 1:], obs.entities[1, 1:], atol=1e-6)
     ctrl, _ = env.action_to_ctrl(jnp.array([2, 2], jnp.int32))  # "+x" in each own frame
     np.testing.assert_allclose(ctrl, [[1, 0], [-1, 0]])
+
+
+def test_soccer_entity_types():
+    """Each entity carries its type (ball, own goal, opponent goal) as a one-hot, the same for both colours,
+    so the three are told apart even where their relative positions coincide; entity_types=False keeps the
+    bare 2-d positions."""
+    typed, bare = swarm_mjx.make("soccer", n_agents=2), swarm_mjx.make("soccer", n_agents=2, entity_types=False)
+    # The ball on red's goal line: for every agent the ball and red's own goal are at the same place.
+    s = snap_of(typed, [[-0.5, 0.2], [0.5, 0.2]], ball=(-1.2, 0.0))
+    obs, old = jax.jit(typed.observe)(s), jax.jit(bare.observe)(s)
+    assert obs.entities.shape == (2, 3, 5) and old.entities.shape == (2, 3, 2)
+    np.testing.assert_allclose(obs.entities[..., :2], old.entities)
+    for i in range(2):  # red (own frame) and blue (mirrored): the same types, in the same rows
+        np.testing.assert_array_equal(obs.entities[i, :, 2:], np.eye(3))
+    np.testing.assert_allclose(obs.entities[0, 0, :2], obs.entities[0, 1, :2], atol=1e-6)  # same position ...
+    assert not np.allclose(obs.entities[0, 0], obs.entities[0, 1])  # ... different entities
+    # Blue: the ball on red's goal line lies on its opponent goal.
+    np.testing.assert_allclose(obs.entities[1, 0, :2], obs.entities[1, 2, :2], atol=1e-6)
+    with pytest.raises(ValueError, match="entity_types"):
+        swarm_mjx.make("soccer", n_agents=2, entity_types=1)
+    net = make_network("sparse", typed.num_actions, multi_relational=True, hidden=16, qkv_dim=16)
+    params = net.init(jax.random.PRNGKey(0), obs)  # the entity encoder takes F = 5
+    assert params["params"]["entity_encoder"]["Dense_0"]["kernel"].shape == (5, 16)
+    logits, value, _ = net.apply(params, obs)
+    assert logits.shape == (2, 5) and np.all(np.isfinite(logits)) and np.all(np.isfinite(value))
 
 
 # ----- bad input ----------------------------------------------------------------------------------

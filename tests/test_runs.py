@@ -1,12 +1,16 @@
-"""Run folders: the newest readable checkpoint is restored past damaged or empty ones, and says so."""
+"""Run folders: the newest readable checkpoint is restored past damaged or empty ones, and says so; the
+attention figures draw what evaluation recorded."""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swarm_mjx import runs
+import swarm_mjx
+from swarm_mjx import evaluate, runs
+from swarm_mjx.nn import make_network
 
 TREE = {"a": jnp.arange(3.0), "b": {"c": jnp.ones((2, 2))}}
 
@@ -56,3 +60,42 @@ def test_no_readable_checkpoint_lists_each_failure(tmp_path):
         ckpt.restore_newest(other)
     with runs.Checkpoints(tmp_path / "none") as ckpt, pytest.raises(FileNotFoundError, match="no checkpoint"):
         ckpt.restore_newest(TREE)
+
+
+def test_attention_heads_figure_draws_each_head_not_the_mean(tmp_path):
+    """The per-head figure: one panel per hop x (relation, head), each the episode-mean weights of that
+    head, agents in the scene's grouping; the mean heatmap's graph is their last hop's head mean."""
+    env = swarm_mjx.make("soccer", n_agents=4, episode_length=6)
+    net = make_network("sparse", env.num_actions, multi_relational=True, hidden=16, qkv_dim=16)
+    params = net.init(jax.random.PRNGKey(0), jax.jit(env.reset)(jax.random.PRNGKey(0)).obs)
+    ev = evaluate.evaluate(env, net, params, jax.random.PRNGKey(1), 2)
+    heads = ev["head_attention"]
+    assert heads.shape == (2, 2, 4, 4, 4)  # [L, R, H, N, N]
+    np.testing.assert_allclose(heads[-1].mean(1).sum(0), ev["attention"], atol=1e-5)
+    order, bounds = env.agent_groups(ev["final"])
+    path = tmp_path / "heads.png"
+    panels = runs.plot_attention_heads(heads, order, bounds, path, "test")
+    assert path.stat().st_size > 0 and panels.shape == (2, 8, 4, 4)
+    for hop, r, h in np.ndindex(2, 2, 4):
+        np.testing.assert_array_equal(panels[hop, r * 4 + h], heads[hop, r, h][np.ix_(order, order)])
+    mean = heads.mean(2)  # [L, R, N, N]: what the mean heatmap would show per relation
+    assert any(not np.allclose(heads[1, r, h], mean[1, r]) for r, h in np.ndindex(2, 4))
+
+
+def test_attention_heads_reorders_rows_and_columns(tmp_path):
+    heads = np.arange(2 * 1 * 2 * 3 * 3, dtype=np.float32).reshape(2, 1, 2, 3, 3)
+    order = np.array([2, 0, 1])
+    panels = runs.plot_attention_heads(heads, order, [1], tmp_path / "h.png", "t")
+    assert panels.shape == (2, 2, 3, 3)
+    np.testing.assert_array_equal(panels[1, 1], heads[1, 0, 1][order][:, order])
+
+
+def test_network_without_head_weights_evaluates_without_them():
+    """MAAC's network returns only the graph: no per-head figure, the mean one as before."""
+    from swarm_mjx.learners import maac
+
+    env = swarm_mjx.make("coverage", n_agents=3, episode_length=4)
+    net = maac.MAAC(num_actions=5, policy_hidden=16, critic_hidden=32)
+    params = net.init(jax.random.PRNGKey(0), jax.jit(env.reset)(jax.random.PRNGKey(0)).obs)
+    ev = evaluate.evaluate(env, net, params, jax.random.PRNGKey(1), 2)
+    assert ev["head_attention"] is None and ev["attention"].shape == (3, 3)

@@ -40,7 +40,11 @@ class Gather(SwarmEnv):
     def team(self) -> np.ndarray:
         return (np.arange(self.config.n_agents) % 2).astype(np.int32)
 
-    def agent_groups(self, final_pos):
+    @property
+    def arena_extent(self) -> float:  # every scene's bound on initial positions (the base raises without it)
+        return self.config.arena_half
+
+    def agent_groups(self, final):
         return np.argsort(self.team, kind="stable"), [(self.n_agents + 1) // 2]
 
     def _validate_scene(self) -> None:

@@ -95,18 +95,21 @@ class Formation(SwarmEnv):
     def _entities(self, snap: Snapshot) -> jax.Array:
         return snap.landmarks[None, :, :] - snap.pos[:, None, :]  # [N, 1, 2]
 
+    def ring_order(self, snap: Snapshot) -> jax.Array:
+        """[N] the agents by their distance to the landmark: the first n/2 are the inner team, the rest the outer."""
+        return jnp.argsort(jnp.linalg.norm(snap.pos - snap.landmarks[0], axis=-1), stable=True)
+
     def ring_costs(self, snap: Snapshot) -> jax.Array:
         """[2, n/2, n/2] agent-target distances per ring, agents ordered by their distance to the landmark."""
         m = self.n_agents // 2
-        centre = snap.landmarks[0]
-        order = jnp.argsort(jnp.linalg.norm(snap.pos - centre, axis=-1), stable=True)
-        inner_t, outer_t = self.targets(centre)
+        order = self.ring_order(snap)
+        inner_t, outer_t = self.targets(snap.landmarks[0])
         teams = jnp.stack([snap.pos[order[:m]], snap.pos[order[m:]]])  # [2, m, 2]
         return jnp.linalg.norm(teams[:, :, None, :] - jnp.stack([inner_t, outer_t])[:, None, :, :], axis=-1)
 
-    def agent_groups(self, final_pos) -> tuple[np.ndarray, list[int]]:
-        """Inner then outer team: the n/2 agents that ended nearest the centre first."""
-        return np.argsort(np.linalg.norm(np.asarray(final_pos), axis=-1), kind="stable"), [self.n_agents // 2]
+    def agent_groups(self, final: Snapshot) -> tuple[np.ndarray, list[int]]:
+        """Inner then outer team as the reward splits them at ``final``: the n/2 agents nearest the landmark first."""
+        return np.asarray(self.ring_order(final)), [self.n_agents // 2]
 
     def _task_carry0(self):
         return assignment_carry0(self.config, (2, self.n_agents // 2))

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from swarm_mjx import contact
-from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid
+from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_bool, check_number, grid_shape, sample_grid
 from swarm_mjx.scenes import compose
 
 RED_RGBA = (0.9, 0.2, 0.2, 1.0)
@@ -41,6 +41,10 @@ class SoccerConfig(EnvConfig):
     """Shaping: weight of the ball's progress (m) toward the opponent's goal."""
     approach_weight: float = 0.1
     """Shaping: weight of the nearest teammate's approach (m) to the ball, minus the opponent's."""
+    entity_types: bool = True
+    """Append each entity's type as a one-hot (ball, own goal, opponent goal) to its relative position:
+    entities [N, 3, 5]. The entity encoder is shared and the attention is order-blind, so without it
+    (False: [N, 3, 2], the observation before this option) the network cannot tell the three apart."""
 
     def validate(self) -> None:
         super().validate()
@@ -51,6 +55,7 @@ class SoccerConfig(EnvConfig):
         check_number(self, "kickoff_gap", (">=", 0), ("<", self.half_x), note="half_x: inside each team's half")
         for name in ("goal_weight", "ball_progress_weight", "approach_weight"):
             check_number(self, name)
+        check_bool(self, "entity_types")
 
 
 class Soccer(SwarmEnv):
@@ -117,7 +122,11 @@ class Soccer(SwarmEnv):
         ball = snap.ball_pos[None, :] * sign
         x = self.config.half_x
         own_goal, opp_goal = jnp.array([-x, 0.0]), jnp.array([x, 0.0])
-        return jnp.stack([ball - own, own_goal - own, opp_goal - own], axis=1)  # [N, 3, 2]
+        rel = jnp.stack([ball - own, own_goal - own, opp_goal - own], axis=1)  # [N, 3, 2]
+        if not self.config.entity_types:
+            return rel
+        types = jnp.broadcast_to(jnp.eye(3, dtype=rel.dtype), (self.n_agents, 3, 3))  # the same in either frame
+        return jnp.concatenate([rel, types], axis=-1)  # [N, 3, 5]
 
     def goals(self, snap: Snapshot) -> tuple[jax.Array, jax.Array]:
         """(red scored, blue scored): the ball's centre past a goal line inside the mouth."""

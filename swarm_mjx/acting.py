@@ -24,7 +24,8 @@ from swarm_mjx.env import Obs
 
 Policy = Callable[[Any, jax.Array], Any]
 """``policy(obs, key) -> actions`` or ``-> (actions, attention)``: obs batched [B, ...]; actions [B, N]
-(int32) or [B, N, 2] (float32); attention [B, N, N], row i the weights agent i puts on each agent."""
+(int32) or [B, N, 2] (float32); attention [B, N, N], row i the weights agent i puts on each agent (or any
+pytree of arrays, recorded as it is: ``evaluate`` adds one env's per-head weights)."""
 
 
 def flat_obs(obs: Obs) -> jax.Array:
@@ -78,7 +79,7 @@ class Rollout(NamedTuple):
     terminated: np.ndarray  # [T, B] bool
     truncated: np.ndarray  # [T, B] bool
     metrics: dict[str, np.ndarray]  # each [T, B]
-    attention: np.ndarray | None  # [T, B, N, N], when the policy returns it
+    attention: Any  # [T, B, N, N] (or the policy's pytree, each leaf with a leading T), when the policy returns it
     alive: np.ndarray  # [T, B] bool: frame t is in each env's first episode (it had not ended before t)
     pos: np.ndarray  # [T, B, N, 2] agent positions as observed (soccer: in each team's own frame)
 

@@ -116,12 +116,19 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
+            # About 5 minutes on a 2-core CPU (docs/RESULTS.md): 4 agents (soccer 2 v 2), 50-step episodes,
+            # ~100k env steps at the sparse GNN's ~400 env steps/s there, two epochs of two minibatches.
+            env=EnvSpec(n_agents=4, episode_length=50),
             network=GNNConfig(hidden=64),
-            # A few updates only: the faster rate of the learning-floor test.
             learner=PPOConfig(
-                num_envs=8, num_steps=32, total_steps=8 * 32 * 8, update_epochs=4, num_minibatches=4, learning_rate=1e-3
+                num_envs=64,
+                num_steps=32,
+                total_steps=64 * 32 * 48,
+                update_epochs=2,
+                num_minibatches=2,
+                learning_rate=1e-3,
             ),
-            run=RunConfig(eval_episodes=16),
+            run=RunConfig(eval_episodes=32),
         ),
         "paper": Config(
             "ppo",

@@ -369,3 +369,19 @@ def test_render_rgb_array():
     assert result["std"] > 1.0  # not a constant frame
     assert result["changes"]  # the agents moved between the first and last frame
     assert result["same_episode"]  # rendering does not perturb the physics
+
+
+def test_soccer_flat_observation_carries_entity_types():
+    """D = 4 + 3 * 5: each entity's relative position then its type one-hot (ball, own goal, opponent goal),
+    the same for both colours; ``entity_types=False`` gives the 2-d layout, D = 10."""
+    penv = spz.parallel_env("soccer", n_agents=2)
+    obs, _ = penv.reset(seed=0)
+    for agent in ("red_0", "blue_0"):
+        ent = obs[agent][4:].reshape(3, 5)
+        np.testing.assert_array_equal(ent[:, 2:], np.eye(3))
+    bare = spz.parallel_env("soccer", n_agents=2, entity_types=False)
+    obs_bare, _ = bare.reset(seed=0)
+    assert obs_bare["red_0"].shape == (10,)
+    np.testing.assert_allclose(obs_bare["red_0"][4:].reshape(3, 2), obs["red_0"][4:].reshape(3, 5)[:, :2])
+    penv.close()
+    bare.close()

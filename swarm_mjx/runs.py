@@ -236,7 +236,7 @@ def plot_attention(attention: np.ndarray, order: np.ndarray, boundaries: list[in
     plt.close(fig)
 
 
-RELATIONS = {1: ("all",), 2: ("teammates", "opponents")}
+RELATIONS = {1: ("all",), 2: ("mates", "opponents")}
 """The GNN's relation names by relation count (``swarm_mjx.nn.attention.relation_masks``'s order)."""
 
 
@@ -256,14 +256,14 @@ def plot_attention_heads(
     panels = heads[..., order, :][..., order].reshape(n_hops, n_rel * n_heads, *heads.shape[-2:])
     names = RELATIONS.get(n_rel, tuple(f"relation {r}" for r in range(n_rel)))
     fig, axes = plt.subplots(
-        n_hops, n_rel * n_heads, figsize=(2.3 * n_rel * n_heads + 0.8, 2.3 * n_hops + 0.6), squeeze=False
+        n_hops, n_rel * n_heads, figsize=(2.0 * n_rel * n_heads + 1.2, 2.4 * n_hops + 0.6), squeeze=False
     )
     vmax = max(float(panels.max()), 1e-9)
     for hop, col in np.ndindex(n_hops, n_rel * n_heads):
         r, h = divmod(col, n_heads)
         ax = axes[hop, col]
-        name = f"hop {hop + 1}, {names[r]}, head {h + 1}\nzeros {(heads[hop, r, h] == 0).mean():.0%}"
-        im = _heatmap(ax, panels[hop, col], boundaries, name, vmax)
+        # No fraction of zeros per panel: the other relation's pairs are zeros by construction, not sparsity.
+        im = _heatmap(ax, panels[hop, col], boundaries, f"hop {hop + 1}\n{names[r]}, head {h + 1}", vmax)
         ax.set_xticks([])
         ax.set_yticks([])
     fig.colorbar(im, ax=axes, shrink=0.8)

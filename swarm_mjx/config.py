@@ -116,8 +116,8 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
-            # About 5 minutes on a 2-core CPU (docs/RESULTS.md): 4 agents (soccer 2 v 2), 50-step episodes,
-            # ~100k env steps at the sparse GNN's ~400 env steps/s there, two epochs of two minibatches.
+            # About 4 minutes on two free CPU cores (docs/RESULTS.md): 4 agents (soccer 2 v 2), 50-step
+            # episodes, ~100k env steps at the sparse GNN's ~600 env steps/s there, two epochs of two minibatches.
             env=EnvSpec(n_agents=4, episode_length=50),
             network=GNNConfig(hidden=64),
             learner=PPOConfig(

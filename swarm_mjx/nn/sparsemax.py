@@ -139,10 +139,6 @@ def masked_softmax(x: jax.Array, mask: jax.Array | None = None, axis: int = -1) 
       gradient) on masked ones, all 0 on a row with no allowed entry.
     """
     x, mask = _prepare(x, mask, axis)
-    x_max = jnp.max(jnp.where(mask, x, _fill_value(x.dtype)), axis=-1, keepdims=True)
-    # Masked entries are replaced before exp, so no inf/NaN can reach the gradient through them.
-    z = jnp.where(mask, x - jax.lax.stop_gradient(x_max), 0)
-    e = jnp.where(mask, jnp.exp(z), 0)
-    total = jnp.sum(e, axis=-1, keepdims=True)
-    y = e / jnp.where(total > 0, total, 1)
-    return jnp.moveaxis(y, -1, axis)
+    # jax.nn.softmax(where=...) leaves masked entries out of the max and the sum, gives them 0 and no
+    # gradient whatever their logit (NaN and inf included), and an all-masked row all zeros.
+    return jnp.moveaxis(jax.nn.softmax(x, axis=-1, where=mask), -1, axis)

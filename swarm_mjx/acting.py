@@ -90,6 +90,13 @@ def rollout(env, policy: Policy, key: jax.Array, steps: int, num_envs: int = 1, 
     one episode and ``alive`` marks its steps (what evaluation counts). The loop is one jitted
     ``lax.scan``, so ``policy`` must be traceable. Returns host arrays [T, B, ...].
     """
+    run = jax.jit(lambda k: records(env, policy, k, steps, num_envs, auto_reset))
+    return Rollout(**jax.device_get(run(key)))  # numpy arrays; attention stays None without one
+
+
+def records(env, policy: Policy, key: jax.Array, steps: int, num_envs: int = 1, auto_reset: bool = True) -> dict:
+    """``rollout``'s loop, traceable (inside a caller's ``jit``/``vmap``): ``Rollout``'s fields as a dict of
+    device arrays [T, B, ...]."""
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
     batched = wrappers.batch(env, num_envs, auto_reset=auto_reset)
@@ -113,11 +120,7 @@ def rollout(env, policy: Policy, key: jax.Array, steps: int, num_envs: int = 1, 
         }
         return (nxt, alive & ~(nxt.terminated | nxt.truncated)), rec
 
-    @jax.jit
-    def run(key):
-        k_reset, k_steps = jax.random.split(key)
-        state = batched.reset(k_reset)
-        _, recs = jax.lax.scan(one, (state, jnp.ones(num_envs, bool)), jax.random.split(k_steps, steps))
-        return recs
-
-    return Rollout(**jax.device_get(run(key)))  # numpy arrays; attention stays None without one
+    k_reset, k_steps = jax.random.split(key)
+    state = batched.reset(k_reset)
+    _, recs = jax.lax.scan(one, (state, jnp.ones(num_envs, bool)), jax.random.split(k_steps, steps))
+    return recs

@@ -64,12 +64,19 @@ class RunConfig:
     """Updates per jitted call (logging and checkpoints happen between calls); default: about 1/20 of the run."""
     devices: int | None = None
     """Devices to shard the environments over (data parallel; PPO); default: all local devices."""
+    eval_interval: int = 320
+    """Training episodes (ended across envs, mean over seeds) between greedy evaluations, as the paper
+    evaluates; each is logged to eval.jsonl at the first chunk boundary past the mark. 0: none."""
+    eval_interval_episodes: int = 30
+    """Greedy episodes per seed in each of those evaluations (one batched jitted rollout)."""
 
     def validate(self) -> None:
-        for name in ("num_seeds", "eval_episodes", "updates_per_call", "devices"):
+        for name in ("num_seeds", "eval_episodes", "updates_per_call", "devices", "eval_interval_episodes"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not isinstance(self.eval_interval, int) or self.eval_interval < 0:
+            raise ValueError(f"eval_interval must be an integer >= 0, got {self.eval_interval!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,13 +1,16 @@
 """The run driver behind ``train/ppo_mjx.py`` and ``train/maac_mjx.py``, for every learner.
 
 ``run(cfg)`` validates the whole config tree and builds the env before it writes anything, trains
-``num_seeds`` seeds together with ``vmap`` in jitted chunks of updates, checkpoints after every chunk,
-stops cleanly on SIGINT/SIGTERM (saving first), then evaluates the greedy policy and writes the learning
-curve, the attention heatmap and an MP4 with the communication graph. A learner plugs in through
+``num_seeds`` seeds together with ``vmap`` in jitted chunks of updates, checkpoints after every chunk (the
+exact orbax checkpoint and the small ``portable.npz`` without env state), evaluates the greedy policy every
+``run.eval_interval`` training episodes (``eval.jsonl``), stops cleanly on SIGINT/SIGTERM or at a deadline
+(saving first), then evaluates the greedy policy and writes the learning curve, the attention heatmap and an
+MP4 with the communication graph. A learner plugs in through
 ``swarm_mjx.learners.Learner``; the driver knows nothing of any one learner.
 
 ``main(algo)`` is the command line: ``--preset NAME`` picks a whole config, tyro's flags override its
-fields, and ``--resume RUN`` continues a run folder from its newest readable checkpoint.
+fields, and ``--resume RUN`` continues a run folder from its newest readable checkpoint (bitwise exact), or,
+where it holds only a portable one, from that one with fresh episodes.
 """
 
 from __future__ import annotations
@@ -32,14 +35,24 @@ from swarm_mjx import acting, config, evaluate, render, restore, runs, sharding
 from swarm_mjx.config import Config
 from swarm_mjx.learners import Learner
 
-RESUMABLE = ("learner.total_steps", "run.video", "run.eval_episodes", "run.updates_per_call", "run.devices")
+RESUMABLE = (
+    "learner.total_steps",
+    "run.video",
+    "run.eval_episodes",
+    "run.updates_per_call",
+    "run.devices",
+    "run.eval_interval",
+    "run.eval_interval_episodes",
+)
 """The fields a resumed run may change: how long it trains, how it logs and what it writes at the end."""
 
 
 class Outcome(NamedTuple):
     run_dir: Path
     signal: int | None
-    """The signal that stopped the run early (after saving), or None: it trained to the end."""
+    """The signal that stopped the run early (after saving), or None."""
+    finished: bool = True
+    """Whether it trained to the end; False: a signal or the deadline stopped it, its checkpoints saved."""
 
 
 def updates_per_call(cfg: Config, learner: Learner) -> int:
@@ -88,15 +101,19 @@ def _rows(metrics, first_update: int, steps_per_update: int, wall: float) -> lis
     return rows
 
 
+def _has_checkpoint(run_dir: Path) -> bool:
+    return runs.Checkpoints.has_any(run_dir) or (run_dir / runs.PORTABLE).is_file()
+
+
 def _run_dir(cfg: Config, resume: Path | None) -> Path:
     """The run folder; refuses a new run in a folder that holds one, naming what to do instead."""
     if resume is not None:
-        if not runs.Checkpoints.has_any(resume):
+        if not _has_checkpoint(resume):
             raise FileNotFoundError(f"{resume} holds no checkpoint to resume from; start a new run instead")
         return resume
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     run_dir = cfg.run.out or Path("runs") / f"{cfg.env.scene}-{cfg.network.label}-{stamp}"
-    if runs.Checkpoints.has_any(run_dir):
+    if _has_checkpoint(run_dir):
         raise FileExistsError(f"{run_dir} already holds a run; pass --resume {run_dir} to continue it")
     stale = [name for name in ("config.json", "metrics.jsonl") if (run_dir / name).exists()]
     if stale:
@@ -107,35 +124,24 @@ def _run_dir(cfg: Config, resume: Path | None) -> Path:
     return run_dir
 
 
-def run(cfg: Config, resume: Path | None = None) -> Outcome:
-    """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be)."""
+def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) -> Outcome:
+    """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be;
+    ``deadline``, a ``time.monotonic()`` value: stop cleanly, saved, before a chunk would end past it)."""
     cfg.validate()
     env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
     run_dir = _run_dir(cfg, resume)
-    keys = jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds)
-    state = jax.jit(jax.vmap(learner.init))(keys)
-    done = 0
-    unsaved = _unsaved(learner, state)
+    init = jax.jit(jax.vmap(learner.init))
+    state = init(jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds))
+    done, resumed = 0, ""
     if resume is not None:
-        if unsaved:
-            raise ValueError(
-                f"{cfg.algo} checkpoints leave out the {', '.join(unsaved)}: a resumed run would not continue the "
-                "same run; start a new one"
-            )
-        with runs.Checkpoints(run_dir) as ckpt:
-            saved, done = ckpt.restore_newest(learner.checkpointable(state))
-        if done > learner.num_updates:
-            raise ValueError(
-                f"{run_dir} is at update {done}, past the {learner.num_updates} updates of --total-steps "
-                f"{cfg.learner.total_steps}; pass a larger --total-steps"
-            )
-        state = saved
+        state, done, resumed = _restore(run_dir, cfg, learner, init, state)
     # Nothing is written before this line: a config or a folder that cannot run has raised above.
     run_dir.mkdir(parents=True, exist_ok=True)
     config.write(run_dir / "config.json", dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out=run_dir)))
-    wall0 = _keep_rows(run_dir, done) if resume is not None else 0.0
-    if resume is not None:
-        print(f"resumed {run_dir} at update {done}", flush=True)
+    kept = _keep_rows(run_dir / "metrics.jsonl", done)
+    progress = _Progress(kept, _keep_rows(run_dir / "eval.jsonl", done), cfg.run.num_seeds)
+    if resumed:
+        print(resumed, flush=True)
     if cfg.preset == "cpu":
         print(
             f"no GPU found: this is a small CPU run ({cfg.learner.total_steps:,} env steps); on a GPU the default "
@@ -143,27 +149,90 @@ def run(cfg: Config, resume: Path | None = None) -> Outcome:
             flush=True,
         )
     state = _shard(cfg, learner, state)
-    state, done, signum = train_loop(run_dir, cfg, env, learner, state, runs.Checkpoints(run_dir), done, wall0)
-    if signum is not None:
-        then = f"resume with --resume {run_dir}" if not unsaved else f"{cfg.algo} runs do not resume"
-        print(f"stopped at update {done}/{learner.num_updates} (checkpoint saved); {then}", flush=True)
-        return Outcome(run_dir, signum)
+    ckpt = runs.Checkpoints(run_dir)
+    state, done, signum = train_loop(run_dir, cfg, env, learner, state, ckpt, done, progress, deadline)
+    if done < learner.num_updates:
+        why = "" if signum is not None else "out of time: "
+        print(
+            f"{why}stopped at update {done}/{learner.num_updates} (checkpoint saved); resume with --resume {run_dir}",
+            flush=True,
+        )
+        return Outcome(run_dir, signum, finished=False)
     finish(run_dir, cfg, env, learner.network, state)
     return Outcome(run_dir, None)
 
 
-def _unsaved(learner: Learner, state) -> list[str]:
-    """The parts of the state its checkpoints leave out (MAAC: the replay buffer)."""
-    saved = learner.checkpointable(state)
-    return [name for name, v in zip(state._fields, saved, strict=True) if v is None]
+def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
+    """(state, updates done, the line that says so) from the exact checkpoint where the folder holds one the
+    learner can resume exactly from, else from ``portable.npz`` with fresh (staggered) episodes."""
+    unsaved = [name for name, v in learner.checkpointable(state)._asdict().items() if v is None]
+    if runs.Checkpoints.has_any(run_dir) and not unsaved:
+        with runs.Checkpoints(run_dir) as ckpt:
+            state, done = ckpt.restore_newest(learner.checkpointable(state))
+        how = f"resumed {run_dir} at update {done}"
+    elif (run_dir / runs.PORTABLE).is_file():
+        saved, meta = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(state))
+        done = int(meta["update"])
+        # Keys of this update, not of the start: the fresh episodes are not the run's first ones again.
+        fresh = init(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.run.seed), done), cfg.run.num_seeds))
+        restarted = [k for k, v in learner.portable(fresh)._asdict().items() if v is None]
+        state = fresh._replace(**{k: v for k, v in saved._asdict().items() if v is not None})
+        how = (
+            f"resumed {run_dir} at update {done} from its portable checkpoint (parameters, optimiser state, key, "
+            f"counters); fresh: {', '.join(restarted)} (new episodes, staggered)"
+        )
+    else:
+        raise ValueError(
+            f"{cfg.algo} checkpoints leave out the {', '.join(unsaved)} and {run_dir} holds no {runs.PORTABLE}: "
+            "a resumed run would not continue the same run; start a new one"
+        )
+    if done > learner.num_updates:
+        raise ValueError(
+            f"{run_dir} is at update {done}, past the {learner.num_updates} updates of --total-steps "
+            f"{cfg.learner.total_steps}; pass a larger --total-steps"
+        )
+    return state, done, how
 
 
-def _keep_rows(run_dir: Path, done: int) -> float:
-    """Drop metrics rows past the restored update (they will be trained again); the wall time kept."""
-    path = run_dir / "metrics.jsonl"
-    kept = [r for r in runs.read_metrics(run_dir) if r["update"] <= done] if path.exists() else []
+def _keep_rows(path: Path, done: int) -> list[dict]:
+    """Drop the rows of a jsonl log past the restored update (they will be trained again); the rows kept."""
+    kept = [r for r in runs.read_rows(path) if r["update"] <= done] if path.exists() else []
     path.write_text("".join(json.dumps(r) + "\n" for r in kept))
-    return kept[-1]["wall_time"] if kept else 0.0
+    return kept
+
+
+class _Progress:
+    """What a resume carries on from the logs kept: wall time, training episodes ended per seed, the evaluations."""
+
+    def __init__(self, rows: list[dict], eval_rows: list[dict], seeds: int):
+        last = rows[-1] if rows else {}
+        self.wall0 = last.get("wall_time", 0.0)
+        self.episodes = np.asarray(last.get("episodes_total", np.zeros(seeds)), np.float64)
+        self.eval_rows = eval_rows
+
+
+class _PeriodicEval:
+    """Greedy evaluation of every seed each ``run.eval_interval`` training episodes (mean over seeds), one
+    ``eval.jsonl`` row with both counters; the same evaluation episodes each time, so curves compare like
+    with like."""
+
+    def __init__(self, run_dir: Path, cfg: Config, env, network, progress: _Progress):
+        self.path, self.every = run_dir / "eval.jsonl", cfg.run.eval_interval
+        self.keys = jax.random.split(jax.random.PRNGKey(cfg.run.seed + 2), cfg.run.num_seeds)
+        self.scores = evaluate.make_periodic(env, network, cfg.run.eval_interval_episodes) if self.every else None
+        last = progress.eval_rows[-1]["episodes"] if progress.eval_rows and self.every else None
+        self.next = 0.0 if last is None else self._after(float(np.mean(last)))
+
+    def _after(self, episodes: float) -> float:
+        return (math.floor(episodes / self.every) + 1) * self.every
+
+    def __call__(self, state, done: int, steps_per_update: int, episodes: np.ndarray) -> None:
+        if not self.every or float(np.mean(episodes)) < self.next:
+            return
+        scores = jax.device_get(self.scores(state.params, self.keys))
+        row = {"update": done, "env_steps": done * steps_per_update, "episodes": episodes, **scores}
+        runs.append_row(self.path, row)
+        self.next = self._after(float(np.mean(episodes)))
 
 
 def _shard(cfg: Config, learner: Learner, state):
@@ -179,16 +248,33 @@ def _shard(cfg: Config, learner: Learner, state):
     return learner.shard(state, mesh)
 
 
-def train_loop(run_dir: Path, cfg: Config, env, learner: Learner, state, ckpt, done: int = 0, wall0: float = 0.0):
+def train_loop(
+    run_dir: Path,
+    cfg: Config,
+    env,
+    learner: Learner,
+    state,
+    ckpt,
+    done: int = 0,
+    progress: _Progress | None = None,
+    deadline: float | None = None,
+):
     """Jitted calls of ``updates_per_call`` updates (the last one shortened to end at the total), a metrics
-    row per update, a checkpoint and a progress line per call, a clean stop on SIGINT/SIGTERM; then the
-    learning curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None)."""
-    per_call, total = updates_per_call(cfg, learner), learner.num_updates
+    row per update, both checkpoints, the periodic evaluation and a progress line per call, a clean stop on
+    SIGINT/SIGTERM or before a call (timed as the last one) would end past ``deadline``; then the learning
+    curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None)."""
+    per_call, total, spu = updates_per_call(cfg, learner), learner.num_updates, learner.steps_per_update
+    progress = progress or _Progress([], [], cfg.run.num_seeds)
     calls = {}  # chunk length -> jitted update over seeds
     log = runs.MetricsLog(run_dir)
-    t0, t_chunk0, steps0 = time.perf_counter(), None, done
+    periodic = _PeriodicEval(run_dir, cfg, env, learner.network, progress)
+    periodic(state, done, spu, progress.episodes)
+    t0, t_chunk0, steps0, last = time.perf_counter(), None, done, 0.0
     with _StopFlag() as flag:
         while done < total and flag.signum is None:
+            if deadline is not None and time.monotonic() + last > deadline:
+                break
+            started = time.monotonic()
             k = min(per_call, total - done)
             if k not in calls:
                 calls[k] = jax.jit(jax.vmap(learner.make_update(k)))
@@ -196,12 +282,18 @@ def train_loop(run_dir: Path, cfg: Config, env, learner: Learner, state, ckpt, d
             jax.block_until_ready(state.update)
             if t_chunk0 is None:  # the first call includes compilation: time from its end
                 t_chunk0, steps0 = time.perf_counter(), done + k
-            rows = _rows(metrics, done, learner.steps_per_update, wall0 + time.perf_counter() - t0)
+            rows = _rows(metrics, done, spu, progress.wall0 + time.perf_counter() - t0)
             for row in rows:
+                progress.episodes = progress.episodes + np.asarray(row["episodes"])
+                row["episodes_total"] = progress.episodes
                 log.write(row)
             done += k
             ckpt.save(done, learner.checkpointable(state))
-            _progress(done, total, learner.steps_per_update, rows[-1], t_chunk0, steps0, cfg.run.num_seeds)
+            meta = {"update": done, "env_steps": done * spu, "episodes": progress.episodes}
+            runs.save_portable(run_dir / runs.PORTABLE, learner.portable(state), meta)
+            periodic(state, done, spu, progress.episodes)
+            _progress(done, total, spu, rows[-1], t_chunk0, steps0, cfg.run.num_seeds)
+            last = time.monotonic() - started
     ckpt.close()
     log.close()
     rows = runs.read_metrics(run_dir)

@@ -19,13 +19,36 @@ def _episodes(env, act, key, num_episodes: int) -> dict[str, Any]:
     alive mask and metrics, plus the attention and positions [T, E, N, ...] where ``act`` returns one.
     """
     roll = acting.rollout(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
-    return {
-        "reward": roll.reward[..., env.first_team].mean(-1),
-        "alive": roll.alive,
-        "metrics": roll.metrics,
-        "attention": roll.attention,
-        "pos": roll.pos,
-    }
+    return _team0(env, roll._asdict())
+
+
+def _team0(env, roll: dict) -> dict[str, Any]:
+    keep = ("alive", "metrics", "attention", "pos")
+    return {"reward": roll["reward"][..., env.first_team].mean(-1), **{k: roll[k] for k in keep}}
+
+
+def _scores(env, rec: dict) -> dict[str, Any]:
+    """Reward per step, episode length and the outcome rates of ``_episodes``' records (host or traced arrays)."""
+    alive = rec["alive"] * 1.0  # [T, E]
+    out = {"reward_per_step": (rec["reward"] * alive).sum() / alive.sum(), "episode_length": alive.sum(0).mean()}
+    ended = {name: _ended(rec, metric) for metric, name in env.outcomes.items()}
+    out.update({name: e.mean() for name, e in ended.items()})
+    if env.no_outcome is not None:
+        out[env.no_outcome] = (1 - sum(ended.values())).mean()
+    return out
+
+
+def make_periodic(env, network, num_episodes: int = 30):
+    """``scores(params, keys) -> {name: [S]}``: ``evaluate``'s rates and reward per step for S seeds' params
+    (leading axis S) at once, ``num_episodes`` greedy episodes each, as one jitted batched rollout (compiled
+    once, so evaluating every few hundred training episodes stays cheap)."""
+
+    def one(params, key):
+        act = acting.greedy_policy(network, params)
+        rec = acting.records(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
+        return _scores(env, _team0(env, rec))
+
+    return jax.jit(jax.vmap(one))
 
 
 def _ended(rec: dict, metric: str) -> np.ndarray:
@@ -43,16 +66,7 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     [N, 2]: that episode's last agent positions (to group agents in plots).
     """
     rec = _episodes(env, acting.greedy_policy(network, params), key, num_episodes)
-    alive = rec["alive"].astype(np.float64)  # [T, E]
-    out: dict[str, Any] = {
-        "episodes": num_episodes,
-        "reward_per_step": float((rec["reward"] * alive).sum() / alive.sum()),
-        "episode_length": float(alive.sum(0).mean()),
-    }
-    ended = {name: _ended(rec, metric) for metric, name in env.outcomes.items()}
-    out.update({name: float(e.mean()) for name, e in ended.items()})
-    if env.no_outcome is not None:
-        out[env.no_outcome] = float((1 - sum(ended.values())).mean())
+    out: dict[str, Any] = {"episodes": num_episodes, **{k: float(v) for k, v in _scores(env, rec).items()}}
     att, live0 = rec["attention"][:, 0], rec["alive"][:, 0]
     out["attention"] = att[live0].mean(0)  # [N, N], episode 0
     out["final_pos"] = rec["pos"][int(live0.sum()) - 1, 0]  # [N, 2], for grouping agents in plots

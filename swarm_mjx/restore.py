@@ -25,10 +25,15 @@ def template(learner: Learner, num_seeds: int):
 
 
 def load_run(run_dir: Path):
-    """(env, network, params of seed 0, config) of a run folder's newest readable checkpoint."""
+    """(env, network, params of seed 0, config) of a run folder's newest readable checkpoint, or of its
+    portable one where it holds only that (a campaign's ``results/<run>``)."""
     run_dir = Path(run_dir)
     cfg = config.read(run_dir / "config.json")
     env, learner = build(cfg)
-    with runs.Checkpoints(run_dir) as ckpt:
-        state, _ = ckpt.restore_newest(template(learner, cfg.run.num_seeds))
+    zeros = template(learner, cfg.run.num_seeds)
+    if not runs.Checkpoints.has_any(run_dir) and (run_dir / runs.PORTABLE).is_file():
+        state, _ = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(zeros))
+    else:
+        with runs.Checkpoints(run_dir) as ckpt:
+            state, _ = ckpt.restore_newest(zeros)
     return env, learner.network, jax.tree.map(lambda x: x[0], state.params), cfg

@@ -2,14 +2,17 @@
 
 A run folder holds ``config.json`` (the config tree, ``swarm_mjx.config``), ``metrics.jsonl`` (one line per update),
 ``tb/`` (TensorBoard events), ``checkpoints/`` (orbax: atomic, the latest two kept), and at the end
-``learning_curve.png``, ``attention.png``, ``eval.json`` and ``rollout.mp4``. Nothing here unpickles:
-checkpoints are arrays restored into a template built from the config, and the config is JSON.
+``learning_curve.png``, ``attention.png``, ``eval.json`` and ``rollout.mp4``; ``eval.jsonl`` (the periodic greedy
+evaluations) and ``portable.npz`` (``save_portable``: the state without its env state, a few MB, for moving a run
+between machines). Nothing here unpickles: checkpoints are arrays restored into a template built from the config,
+and the config is JSON.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -20,14 +23,14 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 
-def _plain(x):
+def plain(x):
     """JSON-safe: arrays to lists, NaN/inf to None."""
     if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
+        return {k: plain(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_plain(v) for v in x]
+        return [plain(v) for v in x]
     if isinstance(x, np.ndarray | jax.Array):
-        return _plain(np.asarray(x).tolist())
+        return plain(np.asarray(x).tolist())
     if isinstance(x, float | np.floating):
         return float(x) if math.isfinite(x) else None
     if isinstance(x, np.integer):
@@ -37,7 +40,7 @@ def _plain(x):
 
 def write_json(path: Path, obj) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(_plain(obj), indent=1))
+    tmp.write_text(json.dumps(plain(obj), indent=1))
     tmp.replace(path)  # atomic: a kill leaves the old file or the new one
 
 
@@ -65,7 +68,7 @@ class MetricsLog:
             self._tb = None
 
     def write(self, row: dict[str, Any]) -> None:
-        self._file.write(json.dumps(_plain(row)) + "\n")
+        self._file.write(json.dumps(plain(row)) + "\n")
         self._file.flush()
         if self._tb is not None:
             for k, v in row.items():
@@ -80,10 +83,21 @@ class MetricsLog:
             self._tb.close()
 
 
+def append_row(path: Path, row: dict[str, Any]) -> None:
+    """One JSON line at the end of ``path`` (a jsonl log such as ``eval.jsonl``)."""
+    with path.open("a") as f:
+        f.write(json.dumps(plain(row)) + "\n")
+
+
 def read_metrics(run_dir: Path) -> list[dict]:
     """The rows of ``metrics.jsonl``; a last line cut short by a kill is skipped."""
+    return read_rows(run_dir / "metrics.jsonl")
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a jsonl log; a last line cut short by a kill is skipped."""
     rows = []
-    for line in (run_dir / "metrics.jsonl").read_text().splitlines():
+    for line in path.read_text().splitlines():
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
@@ -171,6 +185,53 @@ class Checkpoints:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+PORTABLE = "portable.npz"
+"""The portable checkpoint's file name in a run folder."""
+
+
+def save_portable(path: Path, tree, meta: dict[str, Any]) -> None:
+    """Write ``tree``'s arrays (None leaves: left out) and ``meta`` (JSON) to one ``.npz``, atomically
+    (a temporary file, then ``os.replace``): a kill leaves the old file or the new one."""
+    chex.assert_tree_all_finite(_floats(tree))
+    arrays = {k: np.asarray(v) for k, v in _by_path(jax.device_get(tree)).items()}
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as f:
+        np.savez(f, __meta__=np.array(json.dumps(plain(meta))), **arrays)
+    os.replace(tmp, path)
+
+
+def load_portable(path: Path, template) -> tuple[Any, dict[str, Any]]:
+    """(tree shaped like ``template``, meta) from ``save_portable``'s file; ValueError naming the file and
+    the first array that is missing or shaped otherwise (another run's configuration)."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            stored = {k: f[k] for k in f.files}
+    except (OSError, ValueError) as err:
+        raise ValueError(f"{path} is not a readable portable checkpoint: {err}") from err
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    for p, x in leaves:
+        name, want = jax.tree_util.keystr(p), np.shape(x)
+        if np.size(x) == 0:
+            out.append(x)
+            continue
+        got = stored.get(name)
+        if got is None or got.shape != want or got.dtype != np.asarray(x).dtype:
+            found = "missing" if got is None else f"{got.dtype}{list(got.shape)}"
+            raise ValueError(
+                f"{path} does not match this run's configuration: {name} is {found}, "
+                f"expected {np.asarray(x).dtype}{list(want)}"
+            )
+        out.append(got)
+    return jax.tree_util.tree_unflatten(treedef, out), json.loads(str(stored["__meta__"]))
+
+
+def portable_meta(path: Path) -> dict[str, Any]:
+    """The counters ``save_portable`` stored (``update``, ``env_steps``, ``episodes``), without the arrays."""
+    with np.load(path, allow_pickle=False) as f:
+        return json.loads(str(f["__meta__"]))
 
 
 def _by_path(tree) -> dict:

@@ -179,3 +179,37 @@ def test_crossplay_table(smoke_run, tmp_path):
         for blue in ("a", "b"):
             assert sum(result["table"][red][blue]) == 3
     assert "| red \\ blue |" in (tmp_path / "cp.md").read_text()
+
+
+def _adam_count(tree) -> int:
+    leaves = jax.tree_util.tree_flatten_with_path(tree.opt_state)[0]
+    (count,) = [x for p, x in leaves if jax.tree_util.keystr(p).endswith(".count")]
+    return int(np.asarray(count).ravel()[0])
+
+
+def test_resume_from_the_portable_checkpoint_alone(tmp_path, capsys):
+    first = tmp_path / "first"
+    args = ["--preset", "smoke", "--scene", "coverage", "--n-agents", "3", "--no-video", "--updates-per-call", "2"]
+    assert driver.main("ppo", [*args, "--eval-interval", "0", "--out", str(first)]) == 0
+    cfg = config.read(first / "config.json")
+    _, learner = restore.build(cfg)
+    template = learner.portable(restore.template(learner, 1))
+    exact, step = _state(first)
+    saved, meta = runs.load_portable(first / runs.PORTABLE, template)
+    assert step == meta["update"] == 2 and meta["env_steps"] == 64
+    for x, y in zip(jax.tree.leaves(learner.portable(exact)), jax.tree.leaves(saved), strict=True):
+        np.testing.assert_array_equal(x, y)  # params, optimiser state, key, counters: as the exact checkpoint
+    assert (first / runs.PORTABLE).stat().st_size < 2**20
+
+    fresh = tmp_path / "fresh"  # what comes back from a lease: the portable checkpoint and the config
+    fresh.mkdir()
+    for name in (runs.PORTABLE, "config.json"):
+        (fresh / name).write_bytes((first / name).read_bytes())
+    capsys.readouterr()
+    assert driver.main("ppo", ["--resume", str(fresh), "--total-steps", "96"]) == 0
+    out = capsys.readouterr().out
+    assert "at update 2 from its portable checkpoint" in out and "fresh: env_state (new episodes, staggered)" in out
+    after, meta = runs.load_portable(fresh / runs.PORTABLE, template)
+    assert meta["update"] == 3 and meta["env_steps"] == 96 and int(after.update[0]) == 3
+    assert _adam_count(after) == _adam_count(saved) + cfg.learner.update_epochs * cfg.learner.num_minibatches
+    assert [r["update"] for r in runs.read_metrics(fresh)] == [3]

@@ -18,6 +18,9 @@ class Learner(NamedTuple):
     """k -> ``update(state) -> (state, metrics {name: [k]})``, k updates in one traceable call."""
     checkpointable: Callable[[Any], Any]
     """state -> the part of it the run folder saves (and restores into)."""
+    portable: Callable[[Any], Any]
+    """state -> the part a portable checkpoint keeps: parameters, optimiser state, key and counters, with None
+    for what a fresh ``init`` restarts (the env state; a replay buffer). Small enough to move between machines."""
     shard: Callable[[Any, Any], Any] | None
     """(state with a leading seed axis, mesh) -> the state placed on the mesh; None: one device only."""
     steps_per_update: int

@@ -528,7 +528,11 @@ def make_learner(config: MAACConfig, network: MAACNetwork, env) -> base.Learner:
 
     trainer = make_train(config, env, network)
     spu, n = config.steps_per_update, config.num_updates
-    return base.Learner(trainer.network, trainer.init, make_update, checkpointable, None, spu, n, None)
+
+    def portable(runner: RunnerState) -> RunnerState:
+        return checkpointable(runner)._replace(env_state=None)
+
+    return base.Learner(trainer.network, trainer.init, make_update, checkpointable, portable, None, spu, n, None)
 
 
 SPEC = base.LearnerSpec("maac", MAACConfig, MAACNetwork, make_learner)

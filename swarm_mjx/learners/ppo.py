@@ -52,7 +52,12 @@ def make_learner(config: ppo.PPOConfig, network: GNNConfig, env) -> Learner:
         return sharding.shard_runner(state, mesh, config.num_envs, batch_axis=1)  # axis 0: seeds
 
     init = ppo.make_train(config, env, net).init
-    return Learner(net, init, make_update, lambda s: s, shard, config.steps_per_update, config.num_updates, 10)
+
+    def portable(state):
+        return state._replace(env_state=None)
+
+    steps, updates = config.steps_per_update, config.num_updates
+    return Learner(net, init, make_update, lambda s: s, portable, shard, steps, updates, 10)
 
 
 SPEC = LearnerSpec("ppo", ppo.PPOConfig, GNNConfig, make_learner)

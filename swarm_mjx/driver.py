@@ -126,7 +126,8 @@ def _run_dir(cfg: Config, resume: Path | None) -> Path:
 
 def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) -> Outcome:
     """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be;
-    ``deadline``, a ``time.monotonic()`` value: stop cleanly, saved, before a chunk would end past it)."""
+    ``deadline``, a ``time.monotonic()`` value: after its first chunk, stop cleanly, saved, before a chunk
+    would end past it)."""
     cfg.validate()
     env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
     run_dir = _run_dir(cfg, resume)
@@ -272,8 +273,8 @@ def train_loop(
     t0, t_chunk0, steps0, last = time.perf_counter(), None, done, 0.0
     with _StopFlag() as flag:
         while done < total and flag.signum is None:
-            if deadline is not None and time.monotonic() + last > deadline:
-                break
+            if deadline is not None and last and time.monotonic() + last > deadline:
+                break  # a run started trains one chunk at least: a call that starts it always moves it on
             started = time.monotonic()
             k = min(per_call, total - done)
             if k not in calls:

@@ -1,0 +1,415 @@
+"""A grid of runs trained across short leases: a manifest, ``results/``, one bundle per call, the report.
+
+    grid = campaign.load_manifest(Path("train/campaign.json"))       # [Entry], smallest first
+    campaign.train(grid, budget=540, results=Path("results"), bundle_out=Path("$OUT"))   # on the GPU
+    campaign.unpack(Path("bundle-....tar.gz"), Path("results"))      # on the CPU: results/ grows
+    campaign.report(Path("results"), Path("docs/results/campaign"))  # every figure and table
+
+A call of ``train`` takes the unfinished runs in a fixed order, resumes each from ``results/<run>/portable.npz``
+(fresh episodes; ``swarm_mjx.driver``), trains until its wall-clock budget is spent (stopping between jitted
+chunks, saved) and packs what it changed into ONE ``bundle-<UTC time>.tar.gz`` of at most 16 MiB: per run its
+portable checkpoint, ``config.json``, ``metrics.jsonl``, ``eval.jsonl`` (the greedy evaluations every 320
+training episodes) and, once finished, ``eval.json``. ``unpack`` puts those into ``results/`` (small, committed);
+the next call continues from there. The manifest is JSON::
+
+    {"defaults": {"algo": "ppo", "preset": "gpu", "seeds": 3, "total_steps": 20000000, "set": {}},
+     "grid": [{"scene": "coverage", "n_agents": [30], "attention": ["sparse", "dense", "sparsemax"]}]}
+
+Each grid entry is merged over ``defaults``; ``n_agents`` and ``attention`` may be lists (their product is
+taken); ``set`` maps field paths of the config tree (``"learner.num_envs"``) to values. One run trains its
+``seeds`` seeds together (``vmap``), so its folder holds every seed's curve.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import itertools
+import json
+import shutil
+import tarfile
+import tempfile
+import time
+import warnings
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from swarm_mjx import config, driver, runs
+from swarm_mjx.config import Config
+
+BUNDLE_LIMIT = 16 * 2**20
+"""Bytes a lease returns per file. A run's files go whole into one bundle file; a call whose runs do not fit
+one (3 seeds of the paper's network are about 10 MB of parameters and Adam moments) writes parts."""
+MAX_PARTS = 8
+"""Files a lease returns: a call stops starting runs whose files would need more bundle parts."""
+FILES = (runs.PORTABLE, "config.json", "metrics.jsonl", "eval.jsonl", "eval.json")
+"""A run's files in ``results/<run>/`` and in a bundle."""
+START_MARGIN = 0.15
+"""A call starts no further run with less than this fraction of its budget left (building and compiling a
+run, and its final evaluation, take time the deadline between chunks does not see)."""
+CALLS = "calls.jsonl"
+"""``results/``'s log of the calls unpacked into it (budget, time used, device, runs touched)."""
+
+
+class Entry(NamedTuple):
+    """One run of the grid: its folder name under ``results/`` and its whole config."""
+
+    name: str
+    cfg: Config
+
+
+# ----- the manifest ---------------------------------------------------------------------------------
+def _set(cfg: Config, path: str, value, full: str | None = None) -> Config:
+    """``cfg`` with the field at ``path`` (``"learner.num_envs"``) replaced; ValueError for an unknown path."""
+    head, _, rest = path.partition(".")
+    if not dataclasses.is_dataclass(cfg) or head not in {f.name for f in dataclasses.fields(cfg)}:
+        raise ValueError(f"manifest: no config field {(full or path)!r}")
+    inner = getattr(cfg, head)
+    return dataclasses.replace(cfg, **{head: _set(inner, rest, value, full or path) if rest else value})
+
+
+def _entry(spec: dict[str, Any]) -> Entry:
+    cfg = config.preset(spec.get("algo", "ppo"), spec.get("preset", "gpu"))
+    n = spec.get("n_agents")
+    sets = {
+        "env.scene": spec["scene"],
+        "env.n_agents": n,
+        "learner.total_steps": spec.get("total_steps", cfg.learner.total_steps),
+        "run.num_seeds": spec.get("seeds", 1),
+        "run.seed": spec.get("seed", 0),
+        "run.video": False,
+        **({"network.attention": spec["attention"]} if "attention" in spec else {}),
+        **spec.get("set", {}),
+    }
+    for path, value in sets.items():
+        cfg = _set(cfg, path, value)
+    cfg.validate()
+    n = cfg.env.make().n_agents if n is None else n
+    return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}", cfg)
+
+
+def expand(manifest: dict[str, Any]) -> list[Entry]:
+    """The manifest's runs, smallest first (agents, then env steps, then seeds; ties in manifest order)."""
+    defaults = manifest.get("defaults", {})
+    specs = []
+    for item in manifest["grid"]:
+        merged = {**defaults, **item, "set": {**defaults.get("set", {}), **item.get("set", {})}}
+        axes = {k: v for k, v in merged.items() if k in ("n_agents", "attention") and isinstance(v, list)}
+        for values in itertools.product(*axes.values()):
+            specs.append({**merged, **dict(zip(axes, values, strict=True))})
+    entries = [_entry(s) for s in specs]
+    names = [e.name for e in entries]
+    if len(set(names)) != len(names):
+        raise ValueError(f"manifest: runs named twice: {sorted({n for n in names if names.count(n) > 1})}")
+
+    def size(e: Entry):
+        return (e.cfg.env.n_agents or 0, e.cfg.learner.total_steps, e.cfg.run.num_seeds)
+
+    return sorted(entries, key=size)  # stable: ties keep the manifest's order
+
+
+def load_manifest(path: Path) -> list[Entry]:
+    return expand(runs.read_json(path))
+
+
+# ----- progress -------------------------------------------------------------------------------------
+def progress(folder: Path) -> dict[str, Any] | None:
+    """The portable checkpoint's counters in a run folder (``update``, ``env_steps``, ``episodes``), or None."""
+    path = folder / runs.PORTABLE
+    return runs.portable_meta(path) if path.is_file() else None
+
+
+def finished(folder: Path, entry: Entry) -> bool:
+    """Trained to the manifest's env steps and evaluated at the end (``eval.json``)."""
+    meta = progress(folder)
+    done = meta is not None and meta["update"] >= entry.cfg.learner.num_updates
+    return done and (folder / "eval.json").is_file()
+
+
+def status_lines(entries: list[Entry], results: Path) -> list[str]:
+    lines = []
+    for e in entries:
+        meta = progress(results / e.name) or {"env_steps": 0}
+        state = "done" if finished(results / e.name, e) else "todo"
+        lines.append(f"{state}  {e.name:28s} {meta['env_steps']:>12,} / {e.cfg.learner.total_steps:,} env steps")
+    return lines
+
+
+# ----- one call on the GPU --------------------------------------------------------------------------
+def _prepare(entry: Entry, results: Path, work: Path) -> Path | None:
+    """Copy ``results/<run>`` into the work folder; the folder to resume, or None for a new run. ValueError
+    where the manifest now asks for a run other than the one saved (a field outside ``driver.RESUMABLE``)."""
+    src, dst = results / entry.name, work / entry.name
+    shutil.rmtree(dst, ignore_errors=True)  # results/ is the truth; a work folder left by an earlier call is not
+    if not (src / runs.PORTABLE).is_file():
+        return None
+    saved = config.read(src / "config.json")
+    driver.resumed_config(
+        saved, dataclasses.replace(entry.cfg, run=dataclasses.replace(entry.cfg.run, out=saved.run.out))
+    )
+    dst.mkdir(parents=True)
+    for name in FILES:
+        if (src / name).is_file():
+            shutil.copy2(src / name, dst / name)
+    return dst
+
+
+def _out(entry: Entry, folder: Path):
+    return dataclasses.replace(entry.cfg.run, out=folder)
+
+
+def _size(folder: Path) -> int:
+    return sum((folder / n).stat().st_size for n in FILES if (folder / n).is_file())
+
+
+def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, work: Path | None = None) -> list[Path]:
+    """Train the unfinished runs in order for ``budget`` seconds of wall clock; the bundle files written
+    (none: nothing was left to do)."""
+    deadline = time.monotonic() + budget
+    started = datetime.now(UTC)
+    scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
+    touched: dict[str, dict[str, Any]] = {}
+    estimate = 0
+    try:
+        for entry in entries:
+            if finished(results / entry.name, entry):
+                continue
+            if deadline - time.monotonic() < START_MARGIN * budget:  # a run's set-up (compiling) needs time
+                break
+            folder = results / entry.name
+            need = max(estimate, _size(folder))
+            if len(_pack([*(_size(scratch / n) for n in touched), need])) > MAX_PARTS:
+                print(f"{entry.name}: its files would not fit this call's bundles; left for the next call", flush=True)
+                break
+            resume = _prepare(entry, results, scratch)
+            run_dir = resume or scratch / entry.name
+            cfg = dataclasses.replace(entry.cfg, run=_out(entry, run_dir))
+            outcome = driver.run(cfg, resume=resume, deadline=deadline)
+            touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
+            estimate = max(estimate, _size(run_dir))
+            if outcome.signal is not None:
+                break
+        if not touched:
+            print("nothing left to train: every run of the manifest is finished", flush=True)
+            return []
+        call = {
+            "started": started.isoformat(timespec="seconds"),
+            "budget_s": budget,
+            "used_s": round(budget - (deadline - time.monotonic()), 1),
+            "device": _device(),
+            "runs": touched,
+        }
+        return write_bundle(scratch, list(touched), call, bundle_out, started)
+    finally:
+        if work is None:
+            shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _device() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    return f"{d.platform}: {getattr(d, 'device_kind', '')}"
+
+
+def _pack(sizes: list[int]) -> list[list[int]]:
+    """Indices of ``sizes`` in bundle parts of at most ``BUNDLE_LIMIT`` bytes (less a margin), in order."""
+    parts: list[list[int]] = [[]]
+    used = 0
+    for i, size in enumerate(sizes):
+        if parts[-1] and used + size > BUNDLE_LIMIT - 2**16:
+            parts.append([])
+            used = 0
+        parts[-1].append(i)
+        used += size
+    return parts
+
+
+def write_bundle(work: Path, names: list[str], call: dict, out: Path, when: datetime) -> list[Path]:
+    """``out/bundle-<UTC time>.tar.gz`` (``-<i>of<n>`` where the runs need parts): ``<run>/<file>`` for each
+    run of ``names`` (a run whole in one part) and ``call.json``."""
+    out.mkdir(parents=True, exist_ok=True)
+    parts = _pack([_size(work / n) for n in names])
+    stamp = when.strftime("%Y%m%dT%H%M%SZ")
+    paths = []
+    for i, part in enumerate(parts):
+        suffix = "" if len(parts) == 1 else f"-{i + 1}of{len(parts)}"
+        paths.append(_write_part(work, [names[j] for j in part], call, out / f"bundle-{stamp}{suffix}.tar.gz"))
+    return paths
+
+
+def _write_part(work: Path, names: list[str], call: dict, path: Path) -> Path:
+    tmp = path.with_name(path.name + ".tmp")
+    with tarfile.open(tmp, "w:gz") as tar:
+        for name in names:
+            for f in FILES:
+                if (work / name / f).is_file():
+                    tar.add(work / name / f, arcname=f"{name}/{f}")
+        data = json.dumps(runs.plain(call), indent=1).encode()
+        info = tarfile.TarInfo("call.json")
+        info.size, info.mtime = len(data), int(time.time())
+        tar.addfile(info, io.BytesIO(data))
+    tmp.replace(path)
+    size = path.stat().st_size
+    if size > BUNDLE_LIMIT:
+        print(f"warning: {path} is {size / 2**20:.1f} MiB, past the {BUNDLE_LIMIT / 2**20:.0f} MiB a lease returns")
+    print(
+        f"wrote {path} ({size / 2**20:.2f} MiB, {len(names)} runs); on the CPU: "
+        f"python train/campaign.py --unpack {path.name}",
+        flush=True,
+    )
+    return path
+
+
+# ----- back on the CPU ------------------------------------------------------------------------------
+def unpack(bundle: Path, results: Path) -> list[str]:
+    """Update ``results/`` from a bundle: each run's files where the bundle is at least as far on as
+    ``results/`` (an older bundle never rolls a run back); the call appended to ``results/calls.jsonl``.
+    Returns the runs updated. ValueError for a member that is not ``<run>/<file>`` of a run's files."""
+    with tarfile.open(bundle, "r:*") as tar:
+        members = {}
+        for m in tar.getmembers():
+            parts = Path(m.name).parts
+            ok = m.isfile() and (parts == ("call.json",) or (len(parts) == 2 and parts[1] in FILES))
+            if not ok or ".." in parts or Path(m.name).is_absolute():
+                raise ValueError(f"{bundle}: {m.name!r} is not a campaign bundle's file")
+            members[m.name] = tar.extractfile(m).read()
+    call = json.loads(members.pop("call.json", b"{}"))
+    updated = []
+    for name in sorted({Path(k).parts[0] for k in members}):
+        with tempfile.TemporaryDirectory() as tmp:
+            new = Path(tmp)
+            for key, data in members.items():
+                if Path(key).parts[0] == name:
+                    (new / Path(key).name).write_bytes(data)
+            old, got = progress(results / name), progress(new)
+            if got is None or (old is not None and got["update"] < old["update"]):
+                print(f"{name}: the bundle is not further on than {results / name}; kept the results'", flush=True)
+                continue
+            dst = results / name
+            dst.mkdir(parents=True, exist_ok=True)
+            for f in FILES:
+                if (new / f).is_file():
+                    shutil.copy2(new / f, dst / (f + ".tmp"))
+                    (dst / (f + ".tmp")).replace(dst / f)  # atomic per file
+            updated.append(name)
+            print(f"{name}: update {got['update']} ({got['env_steps']:,} env steps)", flush=True)
+    logged = runs.read_rows(results / CALLS) if (results / CALLS).is_file() else []
+    if call and call.get("started") not in {c.get("started") for c in logged}:  # parts of a call: logged once
+        results.mkdir(parents=True, exist_ok=True)
+        runs.append_row(results / CALLS, {"bundle": bundle.name, **call})
+    return updated
+
+
+# ----- the report -----------------------------------------------------------------------------------
+def _stat(rows: list[dict], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and spread (std) over seeds of ``key`` per row."""
+    y = np.array([[np.nan if v is None else v for v in np.atleast_1d(r[key])] for r in rows], float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(y, 1), np.nanstd(y, 1)
+
+
+def _outcome(rows: list[dict]) -> str:
+    """The evaluation's first outcome rate: ``success_rate``, or soccer's ``goal_red``."""
+    skip = {"update", "env_steps", "episodes", "reward_per_step", "episode_length"}
+    keys = [k for k in rows[0] if k not in skip]
+    return "success_rate" if "success_rate" in keys else keys[0]
+
+
+def _runs(results: Path) -> list[tuple[str, Config]]:
+    folders = sorted(p for p in results.iterdir() if (p / "config.json").is_file()) if results.is_dir() else []
+    return [(p.name, config.read(p / "config.json")) for p in folders]
+
+
+def report(results: Path, out: Path) -> list[Path]:
+    """Every campaign figure and the final table from ``results/`` into ``out``: per scene and size, the
+    periodic greedy evaluation (outcome rate and reward per step, against env steps and against training
+    episodes; mean and spread over seeds, one line per network) and the training reward per step; then
+    ``table.md`` and ``table.json``. Returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    groups: dict[str, list[tuple[str, Config]]] = {}
+    for name, cfg in _runs(results):
+        groups.setdefault(name.rsplit("-", 1)[0], []).append((name, cfg))
+    written, table = [], []
+    for group, members in groups.items():
+        fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
+        for name, cfg in members:
+            folder, label = results / name, cfg.network.label
+            ev = runs.read_rows(folder / "eval.jsonl") if (folder / "eval.jsonl").is_file() else []
+            train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
+            if ev:
+                key = _outcome(ev)
+                for ax, (x_key, y_key) in zip(
+                    axes[:4], itertools.product(("env_steps", "episodes"), (key, "reward_per_step")), strict=True
+                ):
+                    x = _stat(ev, x_key)[0] if x_key == "episodes" else np.array([r[x_key] for r in ev], float)
+                    _band(ax, x, *_stat(ev, y_key), label)
+                    ax.set(xlabel=x_key.replace("_", " "), title=f"greedy eval: {y_key}")
+            if train:
+                _band(
+                    axes[4], np.array([r["env_steps"] for r in train], float), *_stat(train, "reward_per_step"), label
+                )
+                axes[4].set(xlabel="env steps", title="training reward_per_step")
+            table.append(_table_row(name, cfg, folder, ev))
+        for ax in axes:
+            if ax.lines:
+                ax.legend(fontsize=8)
+        fig.suptitle(f"{group}: mean and spread (std) over seeds")
+        fig.tight_layout()
+        path = out / f"{group}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    runs.write_json(out / "table.json", {"runs": table})
+    (out / "table.md").write_text(_markdown(table))
+    return [*written, out / "table.json", out / "table.md"]
+
+
+def _band(ax, x, mean, std, label: str) -> None:
+    ax.plot(x, mean, label=label)
+    ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+
+
+def _table_row(name: str, cfg: Config, folder: Path, ev: list[dict]) -> dict[str, Any]:
+    meta = progress(folder) or {"env_steps": 0}
+    row = {
+        "run": name,
+        "seeds": cfg.run.num_seeds,
+        "env_steps": meta["env_steps"],
+        "total_steps": cfg.learner.total_steps,
+    }
+    if ev:
+        row["outcome"] = _outcome(ev)
+        for k in (row["outcome"], "reward_per_step"):
+            mean, std = _stat(ev[-1:], k)
+            row[k] = {"mean": float(mean[0]), "std": float(std[0])}
+    if (folder / "eval.json").is_file():
+        row["final_eval_seed0"] = runs.read_json(folder / "eval.json")
+    return row
+
+
+def _markdown(table: list[dict]) -> str:
+    """The table: per run, the last periodic greedy evaluation (mean ± std over seeds)."""
+    lines = [
+        "| run | seeds | env steps | outcome (last greedy eval) | rate, mean ± std over seeds | reward/step |",
+        "|---|---|---|---|---|---|",
+    ]
+
+    def cell(stat: dict | None) -> str:
+        return "–" if stat is None else f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+    for r in table:
+        key = r.get("outcome")
+        steps = f"{r['env_steps']:,} / {r['total_steps']:,}"
+        rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
+        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} |")
+    return "\n".join(lines) + "\n"

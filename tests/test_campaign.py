@@ -1,0 +1,104 @@
+"""The campaign across leases: a budgeted call bundles what the next needs within a lease's limits, the
+bundle unpacks into results/, a second call continues (not restarts) from there, and the report draws it."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import tarfile
+from pathlib import Path
+
+import pytest
+
+from swarm_mjx import campaign, restore, runs
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT, LONG = "coverage-3-sparse", "coverage-3-dense"
+MANIFEST = {
+    "defaults": {
+        "preset": "smoke",
+        "seeds": 1,  # 2 vmapped seeds of the dense network hang in init on this CPU's jax 0.10.2 (see the report)
+        "set": {
+            "run.updates_per_call": 2,
+            "run.eval_episodes": 2,
+            "run.eval_interval": 8,
+            "run.eval_interval_episodes": 2,
+        },
+    },
+    "grid": [  # listed longest first: the campaign orders them smallest first
+        {"scene": "coverage", "n_agents": 3, "attention": "dense", "total_steps": 64_000},
+        {"scene": "coverage", "n_agents": 3, "attention": "sparse", "total_steps": 64},
+    ],
+}
+
+
+def _cli():
+    spec = importlib.util.spec_from_file_location("campaign_cli", ROOT / "train" / "campaign.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+def _check_bundles(folder: Path) -> list[Path]:
+    """The files a lease would return: at most 8, each at most 16 MiB, no deeper than two folders."""
+    files = sorted(p for p in folder.rglob("*") if p.is_file())
+    assert 1 <= len(files) <= 8 and all(p.parent == folder for p in files)
+    for path in files:
+        assert path.stat().st_size <= 16 * 2**20
+        with tarfile.open(path) as tar:
+            assert all(m.isfile() and len(Path(m.name).parts) <= 2 for m in tar.getmembers())
+    return files
+
+
+def _updates(results: Path, name: str) -> list[int]:
+    return [r["update"] for r in runs.read_metrics(results / name)]
+
+
+def test_manifest_order_names_and_errors(tmp_path):
+    entries = campaign.expand(MANIFEST)
+    assert [e.name for e in entries] == [SHORT, LONG]
+    assert entries[1].cfg.run.num_seeds == 1 and not entries[1].cfg.run.video
+    with pytest.raises(ValueError, match="no config field 'learner.num_env'"):
+        campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "set": {"learner.num_env": 4}}]})
+    names = {
+        e.name for f in ("campaign.json", "campaign-ladder.json") for e in campaign.load_manifest(ROOT / "train" / f)
+    }
+    assert {"coverage-30-sparsemax", "formation-20-dense", "soccer-20-sparse", "soccer-4-dense"} <= names
+
+
+def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
+    main = _cli()
+    manifest, results = tmp_path / "m.json", tmp_path / "results"
+    manifest.write_text(json.dumps(MANIFEST))
+    common = ["--manifest", str(manifest), "--results", str(results)]
+
+    assert main(["--budget", "40", *common, "--bundle-out", str(tmp_path / "lease1")]) == 0
+    assert main(["--unpack", *map(str, _check_bundles(tmp_path / "lease1")), "--results", str(results)]) == 0
+    assert _updates(results, SHORT) == [1, 2] and (results / SHORT / "eval.json").is_file()  # finished
+    for name in campaign.FILES:
+        assert (results / SHORT / name).is_file(), name
+    ev = runs.read_rows(results / SHORT / "eval.jsonl")
+    assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
+    assert len(ev[0]["success_rate"]) == 1  # a list per seed
+    assert restore.load_run(results / SHORT)[3].env.n_agents == 3  # a results/ folder loads for cross-play, video
+    # A call that starts a run trains it one chunk at least; on a loaded machine the first call may have
+    # had no time left for the second run, so two more calls: the second must continue the first's rows.
+    seen = []
+    for lease in ("lease2", "lease3"):
+        assert main(["--budget", "10", *common, "--bundle-out", str(tmp_path / lease)]) == 0
+        (bundle,) = _check_bundles(tmp_path / lease)
+        with tarfile.open(bundle) as tar:
+            assert not any(m.name.startswith(SHORT) for m in tar.getmembers())  # finished runs are not retrained
+        assert main(["--unpack", str(bundle), "--results", str(results)]) == 0
+        seen.append(_updates(results, LONG))
+    first, second = seen
+    assert 0 < len(first) < len(second) and second[: len(first)] == first  # continued, not restarted
+    assert second == list(range(1, len(second) + 1))  # one row per update
+    assert campaign.progress(results / LONG)["update"] == second[-1] < 2000
+    assert len(runs.read_rows(results / campaign.CALLS)) == 3
+
+    out = tmp_path / "report"
+    assert main(["--report", "--results", str(results), "--report-out", str(out)]) == 0
+    assert (out / "coverage-3.png").stat().st_size > 0
+    table = (out / "table.md").read_text()
+    assert SHORT in table and LONG in table and "success_rate" in table

@@ -1,0 +1,56 @@
+"""Reproduce the paper as a campaign of runs that finishes across short GPU leases.
+
+python train/campaign.py --budget 540 --manifest train/campaign-ladder.json --bundle-out $OUT   # on the GPU
+python train/campaign.py --unpack bundle-20261215T220000Z.tar.gz                              # on the CPU
+python train/campaign.py --status --manifest train/campaign.json                              # what is left
+python train/campaign.py --report                              # figures and tables into docs/results/campaign/
+
+A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
+wall clock and writes one bundle (at most 16 MiB) into --bundle-out; --unpack puts a bundle into results/
+(commit it), from where the next --budget call continues. See swarm_mjx/campaign.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from swarm_mjx import campaign
+
+HERE = Path(__file__).resolve().parent
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--budget", type=float, help="seconds of wall clock to train for (compile included)")
+    what.add_argument("--unpack", type=Path, nargs="+", help="bundles to put into --results")
+    what.add_argument("--report", action="store_true", help="figures and tables from --results into --report-out")
+    what.add_argument("--status", action="store_true", help="each run of --manifest: done or not, env steps")
+    p.add_argument("--manifest", type=Path, default=HERE / "campaign.json", help="the grid (JSON)")
+    p.add_argument("--results", type=Path, default=Path("results"), help="one folder per run (committed)")
+    p.add_argument("--bundle-out", type=Path, default=Path("."), help="where --budget writes its bundle ($OUT)")
+    p.add_argument("--work", type=Path, default=None, help="run folders while training (default: a temp folder)")
+    p.add_argument("--report-out", type=Path, default=Path("docs/results/campaign"))
+    args = p.parse_args(argv)
+    try:
+        if args.unpack:
+            for bundle in args.unpack:
+                campaign.unpack(bundle, args.results)
+        elif args.report:
+            for path in campaign.report(args.results, args.report_out):
+                print(f"wrote {path}")
+        else:
+            entries = campaign.load_manifest(args.manifest)
+            print("\n".join(campaign.status_lines(entries, args.results)), flush=True)
+            if not args.status:
+                campaign.train(entries, args.budget, args.results, args.bundle_out, args.work)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"error: {err}", file=sys.stderr, flush=True)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

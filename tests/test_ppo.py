@@ -94,8 +94,8 @@ def test_non_finite_updates_never_reach_the_params(learning_rate, param, grad):
 def test_checkpoint_refuses_nan_params(tmp_path, trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     bad = state._replace(params=jax.tree.map(lambda x: x * jnp.nan, state.params))
-    with pytest.raises(AssertionError):
-        runs.Checkpoints(tmp_path).save(1, bad)
+    with runs.Checkpoints(tmp_path) as ck, pytest.raises(AssertionError):
+        ck.save(1, bad)
 
 
 def test_resume_is_bitwise_exact(tmp_path, trainer):
@@ -105,11 +105,11 @@ def test_resume_is_bitwise_exact(tmp_path, trainer):
     state = trainer.init(jax.random.PRNGKey(1))
     for _ in range(2):
         state, _ = trainer.update(state)
-    ck = runs.Checkpoints(tmp_path)
-    ck.save(2, state)
-    ck.close()
+    with runs.Checkpoints(tmp_path) as ck:
+        ck.save(2, state)
     template = trainer.init(jax.random.PRNGKey(99))  # any state of the right structure
-    state = runs.Checkpoints(tmp_path).restore(template)
+    with runs.Checkpoints(tmp_path) as ck:
+        state = ck.restore(template)
     for _ in range(2):
         state, _ = trainer.update(state)
     for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(state), strict=True):
@@ -117,21 +117,20 @@ def test_resume_is_bitwise_exact(tmp_path, trainer):
 
 
 def test_mismatched_checkpoint_is_a_clear_error(tmp_path, trainer):
-    ck = runs.Checkpoints(tmp_path)
-    ck.save(1, trainer.init(jax.random.PRNGKey(0)))
-    ck.close()
+    with runs.Checkpoints(tmp_path) as ck:
+        ck.save(1, trainer.init(jax.random.PRNGKey(0)))
     other = ppo.make_train(CFG, swarm_mjx.make("coverage", n_agents=5), make_network("sparse", hidden=32))
-    with pytest.raises(ValueError, match=r"checkpoints/1 does not match"):
-        runs.Checkpoints(tmp_path).restore(other.init(jax.random.PRNGKey(0)))
+    with runs.Checkpoints(tmp_path) as ck, pytest.raises(ValueError, match=r"checkpoints/1 does not match"):
+        ck.restore(other.init(jax.random.PRNGKey(0)))
 
 
 def test_half_written_checkpoint_is_ignored(tmp_path, trainer):
-    ck = runs.Checkpoints(tmp_path)
-    ck.save(1, trainer.init(jax.random.PRNGKey(0)))
-    ck.close()
+    with runs.Checkpoints(tmp_path) as ck:
+        ck.save(1, trainer.init(jax.random.PRNGKey(0)))
     # What a kill mid-save leaves: orbax's temporary folder, never renamed to a step.
     (tmp_path / "checkpoints" / "2.orbax-checkpoint-tmp-123").mkdir()
-    assert runs.Checkpoints(tmp_path).latest() == 1
+    with runs.Checkpoints(tmp_path) as ck:
+        assert ck.latest() == 1
 
 
 def test_cross_play_scores_reproduce_the_paper():

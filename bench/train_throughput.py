@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import ppo
+from swarm_mjx import acting, ppo
 from swarm_mjx.nn import make_network
 
 _SPARSEMAX = importlib.import_module("swarm_mjx.nn.sparsemax")  # the module (the package exports the function)
@@ -65,7 +65,7 @@ class MLPPolicy(nn.Module):
         n = obs.self.shape[0]
         rel = obs.self[None, :, :2] - obs.self[:, None, :2]  # [N, N, 2]
         others = rel[~np.eye(n, dtype=bool)].reshape(n, (n - 1) * 2)
-        x = jnp.concatenate([obs.self, obs.entities.reshape(n, -1), others], axis=-1)
+        x = jnp.concatenate([acting.flat_obs(obs), others], axis=-1)
 
         def tower(out: int, name: str) -> jax.Array:
             h = x
@@ -119,7 +119,7 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> di
     if attention == "mlp":
         net = MLPPolicy()
     else:
-        net = make_network(attention, multi_relational=scene == "soccer", **opts)
+        net = make_network(attention, env.num_actions, multi_relational=env.num_teams > 1, **opts)
     with sparsemax_sorted(sort):
         tr = ppo.make_train(cfg, env, net, updates_per_call=args.updates)
         t0 = time.perf_counter()

@@ -7,6 +7,20 @@ import os
 
 # MuJoCo reads MUJOCO_GL at its first import: headless OSMesa for the rendering tests on CPU machines.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+# Compiling is most of the suite's time on a 2-core CPU, and many tests (and the CLI tests' subprocesses,
+# which inherit this environment) compile the same programs: JAX's persistent compilation cache, keyed by
+# the compiled program itself, lets each be compiled once per machine. A stale entry is never used, only
+# unused; delete the folder to reclaim the space.
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", os.path.join(os.path.dirname(os.path.dirname(__file__)), ".pytest_cache", "jax")
+)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# The tests' programs run for seconds but compile for minutes: LLVM's optimisation is not worth it here
+# (soccer's smoke PPO update: 63 s to compile at the default level, 42 s at 0, on the 2-core CPU machine).
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+    ).strip()
 
 import jax
 import pytest

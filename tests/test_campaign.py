@@ -72,7 +72,8 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     manifest.write_text(json.dumps(MANIFEST))
     common = ["--manifest", str(manifest), "--results", str(results)]
 
-    assert main(["--budget", "40", *common, "--bundle-out", str(tmp_path / "lease1")]) == 0
+    # Budgets of a second: a call trains the run it starts for one chunk at least, which is all the test needs.
+    assert main(["--budget", "1", *common, "--bundle-out", str(tmp_path / "lease1")]) == 0
     assert main(["--unpack", *map(str, _check_bundles(tmp_path / "lease1")), "--results", str(results)]) == 0
     assert _updates(results, SHORT) == [1, 2] and (results / SHORT / "eval.json").is_file()  # finished
     for name in campaign.FILES:
@@ -81,11 +82,11 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
     assert len(ev[0]["success_rate"]) == 1  # a list per seed
     assert restore.load_run(results / SHORT)[3].env.n_agents == 3  # a results/ folder loads for cross-play, video
-    # A call that starts a run trains it one chunk at least; on a loaded machine the first call may have
-    # had no time left for the second run, so two more calls: the second must continue the first's rows.
+    # The first call had no time left for the second run (or, on a fast machine, one chunk of it), so two
+    # more calls: the second must continue the first's rows.
     seen = []
     for lease in ("lease2", "lease3"):
-        assert main(["--budget", "10", *common, "--bundle-out", str(tmp_path / lease)]) == 0
+        assert main(["--budget", "1", *common, "--bundle-out", str(tmp_path / lease)]) == 0
         (bundle,) = _check_bundles(tmp_path / lease)
         with tarfile.open(bundle) as tar:
             assert not any(m.name.startswith(SHORT) for m in tar.getmembers())  # finished runs are not retrained

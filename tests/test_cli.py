@@ -117,8 +117,9 @@ def _state(run_dir: Path):
 
 
 def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
-    # 200 updates in calls of 10: long enough for the signal to land mid-run.
-    args = ["--preset", "smoke", "--total-steps", "6400", "--no-video", "--eval-episodes", "1"]
+    # 40 updates in calls of 10: the signal lands after the first call, so the run stops mid-way.
+    args = ["--preset", "smoke", "--total-steps", "1280", "--updates-per-call", "10", "--no-video"]
+    args += ["--eval-episodes", "1"]
     straight = _run("train/ppo_mjx.py", *args, "--out", str(tmp_path / "straight"))
     assert straight.returncode == 0, straight.stderr[-3000:]
 
@@ -131,16 +132,16 @@ def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
             break
     stdout, _ = proc.communicate(timeout=600)
     assert proc.returncode == 128 + signal.SIGTERM, stdout[-2000:]
-    assert "stopped at update" in stdout and "/200" in stdout
+    assert "stopped at update" in stdout and "/40" in stdout and "40/40" not in stdout
 
     resumed = _run("train/ppo_mjx.py", "--resume", str(killed))
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     (a, step_a), (b, step_b) = _state(tmp_path / "straight"), _state(killed)
-    assert step_a == step_b == 200
+    assert step_a == step_b == 40
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     rows = runs.read_metrics(killed)
-    assert [r["update"] for r in rows] == list(range(1, 201))
+    assert [r["update"] for r in rows] == list(range(1, 41))
 
 
 def test_render_a_trained_checkpoint(smoke_run, tmp_path):

@@ -1,0 +1,115 @@
+"""The learning ladder's small sizes on the CPU: PPO on coverage (or formation) at a few team sizes, the greedy
+policy's success rate over 30 episodes after every ``--eval-every`` env steps, and the env steps to 50% and
+80% success. One seed per row unless ``--seeds``; prints a table and writes JSON after every row.
+
+    python scripts/ladder_cpu.py --ns 1 2 3 --attentions dense sparse --total-steps 200000
+    python scripts/ladder_cpu.py --ns 3 --lr 3e-4 1e-3 --num-envs 64 --out runs/ladder-lr.json
+
+Hyperparameters are flags so that what was tried can be written down beside what it gave (docs/RESULTS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import swarm_mjx
+from swarm_mjx import config, evaluate
+from swarm_mjx.learners import LEARNERS
+
+
+def steps_to(curve: list[dict], level: float) -> int | None:
+    """The first evaluated env-step count whose greedy success rate reached ``level`` (None: never)."""
+    return next((row["env_steps"] for row in curve if row["success_rate"] >= level), None)
+
+
+def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
+    env = swarm_mjx.make(scene, n_agents=n, episode_length=episode_length)
+    learner_cfg = dataclasses.replace(
+        config.preset("ppo", "cpu").learner,
+        num_envs=args.num_envs,
+        num_steps=args.num_steps,
+        total_steps=args.total_steps,
+        update_epochs=args.epochs,
+        num_minibatches=args.minibatches,
+        learning_rate=lr,
+    )
+    network_cfg = dataclasses.replace(config.preset("ppo", "cpu").network, attention=attention, hidden=args.hidden)
+    learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
+    per_call = max(1, args.eval_every // learner.steps_per_update)
+    state = jax.jit(learner.init)(jax.random.PRNGKey(seed))
+    update = jax.jit(learner.make_update(per_call))
+    score = evaluate.make_periodic(env, learner.network, 30)  # over a leading seeds axis
+    add_seed_axis = jax.jit(lambda tree: jax.tree.map(lambda x: x[None], tree))
+    curve, t0 = [], time.perf_counter()
+    for call in range(learner.num_updates // per_call):
+        state, metrics = update(state)
+        keys = jax.random.PRNGKey(1000 + seed)[None]
+        scores = {k: float(v[0]) for k, v in score(add_seed_axis(state.params), keys).items()}
+        row = {
+            "env_steps": (call + 1) * per_call * learner.steps_per_update,
+            "wall_s": round(time.perf_counter() - t0, 1),
+            "success_rate": scores["success_rate"],
+            "reward_per_step": scores["reward_per_step"],
+            "train_success": float(np.mean(jax.device_get(metrics["episode/success"]))),
+        }
+        curve.append(row)
+        print(f"  {scene}-{n} {attention} lr={lr:g} seed={seed}: {row}", flush=True)
+        if row["success_rate"] >= args.stop_at:
+            break
+    return {
+        "scene": scene,
+        "n_agents": n,
+        "attention": attention,
+        "seed": seed,
+        "learning_rate": lr,
+        "episode_length": episode_length,
+        "to_50": steps_to(curve, 0.5),
+        "to_80": steps_to(curve, 0.8),
+        "curve": curve,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="coverage", choices=("coverage", "formation"))
+    p.add_argument("--ns", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--attentions", nargs="+", default=["dense"], choices=("sparse", "dense", "sparsemax"))
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--lr", type=float, nargs="+", default=[1e-3])
+    p.add_argument("--episode-length", type=int, nargs="+", default=[50])
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--num-steps", type=int, default=32)
+    p.add_argument("--epochs", type=int, default=4)
+    p.add_argument("--minibatches", type=int, default=4)
+    p.add_argument("--hidden", type=int, default=64)
+    p.add_argument("--total-steps", type=int, default=200_000)
+    p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")
+    p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")
+    p.add_argument("--out", type=Path, default=Path("runs/ladder_cpu.json"))
+    args = p.parse_args()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    rows = []
+    grid = itertools.product(args.ns, args.attentions, args.lr, args.episode_length, range(args.seeds))
+    for n, attention, lr, length, seed in grid:
+        rows.append(run(args.scene, n, attention, seed, args, lr, length))
+        args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}, indent=1))
+    print("| n | attention | lr | episode | seed | steps to 50% | steps to 80% | last success | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        last = r["curve"][-1]
+        print(
+            f"| {r['n_agents']} | {r['attention']} | {r['learning_rate']:g} | {r['episode_length']} | {r['seed']} "
+            f"| {r['to_50']} | {r['to_80']} | {last['success_rate']:.2f} | {last['wall_s']} |"
+        )
+
+
+if __name__ == "__main__":
+    main()

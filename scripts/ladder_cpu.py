@@ -32,8 +32,9 @@ def steps_to(curve: list[dict], level: float) -> int | None:
 
 def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
     env = swarm_mjx.make(scene, n_agents=n, episode_length=episode_length)
+    base = config.preset("ppo", "cpu")
     learner_cfg = dataclasses.replace(
-        config.preset("ppo", "cpu").learner,
+        base.learner,
         num_envs=args.num_envs,
         num_steps=args.num_steps,
         total_steps=args.total_steps,
@@ -41,7 +42,7 @@ def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
         num_minibatches=args.minibatches,
         learning_rate=lr,
     )
-    network_cfg = dataclasses.replace(config.preset("ppo", "cpu").network, attention=attention, hidden=args.hidden)
+    network_cfg = dataclasses.replace(base.network, attention=attention, hidden=args.hidden)
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
     state = jax.jit(learner.init)(jax.random.PRNGKey(seed))

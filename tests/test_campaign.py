@@ -82,8 +82,8 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
     assert len(ev[0]["success_rate"]) == 1  # a list per seed
     assert restore.load_run(results / SHORT)[3].env.n_agents == 3  # a results/ folder loads for cross-play, video
-    # The first call had no time left for the second run (or, on a fast machine, one chunk of it), so two
-    # more calls: the second must continue the first's rows.
+    # The first call had no time left to start the second run, so two more calls: the second must continue
+    # the first's rows.
     seen = []
     for lease in ("lease2", "lease3"):
         assert main(["--budget", "1", *common, "--bundle-out", str(tmp_path / lease)]) == 0

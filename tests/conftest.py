@@ -21,6 +21,21 @@ import pytest
 
 import swarm_mjx
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+QUICK_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+"""XLA flags for the CLI tests' subprocesses, whose runs of a few updates spend most of their time compiling:
+without LLVM's optimisation a coverage-3 smoke run of ``train/ppo_mjx.py`` took 61 s instead of 80 s, cold,
+on a 2-core CPU (docs/BENCHMARKS.md). Not for this process: the learning-floor tests run 80 updates, and
+ran slower under these flags (163 s and 191 s instead of 124 s each)."""
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment for a subprocess run of the CLIs: this one's (the compilation cache included), the
+    repository on ``PYTHONPATH``, headless GL, ``QUICK_COMPILE`` added to ``XLA_FLAGS`` (and ``extra``'s)."""
+    flags = " ".join(x for x in (os.environ.get("XLA_FLAGS", ""), QUICK_COMPILE, extra.pop("XLA_FLAGS", "")) if x)
+    return {**os.environ, "MUJOCO_GL": os.environ["MUJOCO_GL"], "PYTHONPATH": ROOT, "XLA_FLAGS": flags, **extra}
+
+
 SMALL = dict.fromkeys(swarm_mjx.SCENES, {"n_agents": 4})
 """Each scene's test size, the same for all (soccer: 2 v 2; formation: two sub-teams of 2)."""
 

@@ -4,7 +4,6 @@ driver refuses (conflicting resume flags, a stale folder, bad sizes) before it w
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,24 +12,29 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from conftest import subprocess_env
 
 from swarm_mjx import config, driver, restore, runs
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(ROOT)}
+ENV = subprocess_env()
 
 
 def _run(*args, timeout=600):
     return subprocess.run([sys.executable, *args], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=timeout)
 
 
+# The smoke run's flags. The other runs here add only flags that leave its compiled programs as they are
+# (--total-steps, --no-video, --out), so that they load them from the persistent compilation cache: the
+# suite's time is mostly compiling.
+SMOKE = ("--preset", "smoke", "--scene", "soccer", "--updates-per-call", "2")
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "soccer"
     # Two updates in one call: a resume to three must shorten its call rather than run to four.
-    proc = _run(
-        "train/ppo_mjx.py", "--preset", "smoke", "--scene", "soccer", "--updates-per-call", "2", "--out", str(out)
-    )
+    proc = _run("train/ppo_mjx.py", *SMOKE, "--out", str(out))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return out, proc.stdout
 
@@ -117,9 +121,8 @@ def _state(run_dir: Path):
 
 
 def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
-    # 40 updates in calls of 10: the signal lands after the first call, so the run stops mid-way.
-    args = ["--preset", "smoke", "--total-steps", "1280", "--updates-per-call", "10", "--no-video"]
-    args += ["--eval-episodes", "1"]
+    # 12 updates in calls of 2: the signal lands after the first call, so the run stops mid-way.
+    args = [*SMOKE, "--total-steps", "384", "--no-video"]
     straight = _run("train/ppo_mjx.py", *args, "--out", str(tmp_path / "straight"))
     assert straight.returncode == 0, straight.stderr[-3000:]
 
@@ -132,16 +135,16 @@ def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
             break
     stdout, _ = proc.communicate(timeout=600)
     assert proc.returncode == 128 + signal.SIGTERM, stdout[-2000:]
-    assert "stopped at update" in stdout and "/40" in stdout and "40/40" not in stdout
+    assert "stopped at update" in stdout and "/12" in stdout and "12/12" not in stdout
 
     resumed = _run("train/ppo_mjx.py", "--resume", str(killed))
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     (a, step_a), (b, step_b) = _state(tmp_path / "straight"), _state(killed)
-    assert step_a == step_b == 40
+    assert step_a == step_b == 12
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     rows = runs.read_metrics(killed)
-    assert [r["update"] for r in rows] == list(range(1, 41))
+    assert [r["update"] for r in rows] == list(range(1, 13))
 
 
 def test_render_a_trained_checkpoint(smoke_run, tmp_path):
@@ -196,16 +199,14 @@ def _adam_count(tree) -> int:
     return int(np.asarray(count).ravel()[0])
 
 
-def test_resume_from_the_portable_checkpoint_alone(tmp_path, capsys):
-    first = tmp_path / "first"
-    args = ["--preset", "smoke", "--scene", "coverage", "--n-agents", "3", "--no-video", "--updates-per-call", "2"]
-    assert driver.main("ppo", [*args, "--eval-interval", "0", "--out", str(first)]) == 0
+def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path, capsys):
+    first, _ = smoke_run  # at update 2, or 3 if test_resume_extends_the_run ran first
     cfg = config.read(first / "config.json")
     _, learner = restore.build(cfg)
     template = learner.portable(restore.template(learner, 1))
     exact, step = _state(first)
     saved, meta = runs.load_portable(first / runs.PORTABLE, template)
-    assert step == meta["update"] == 2 and meta["env_steps"] == 64
+    assert step == meta["update"] and meta["env_steps"] == 32 * step
     for x, y in zip(jax.tree.leaves(learner.portable(exact)), jax.tree.leaves(saved), strict=True):
         np.testing.assert_array_equal(x, y)  # params, optimiser state, key, counters: as the exact checkpoint
     assert (first / runs.PORTABLE).stat().st_size < 2**20
@@ -215,10 +216,12 @@ def test_resume_from_the_portable_checkpoint_alone(tmp_path, capsys):
     for name in (runs.PORTABLE, "config.json"):
         (fresh / name).write_bytes((first / name).read_bytes())
     capsys.readouterr()
-    assert driver.main("ppo", ["--resume", str(fresh), "--total-steps", "96"]) == 0
+    total = 32 * (step + 1)
+    assert driver.main("ppo", ["--resume", str(fresh), "--total-steps", str(total), "--no-video"]) == 0
     out = capsys.readouterr().out
-    assert "at update 2 from its portable checkpoint" in out and "fresh: env_state (new episodes, staggered)" in out
+    assert f"at update {step} from its portable checkpoint" in out
+    assert "fresh: env_state (new episodes, staggered)" in out
     after, meta = runs.load_portable(fresh / runs.PORTABLE, template)
-    assert meta["update"] == 3 and meta["env_steps"] == 96 and int(after.update[0]) == 3
+    assert meta["update"] == step + 1 and meta["env_steps"] == total and int(after.update[0]) == step + 1
     assert _adam_count(after) == _adam_count(saved) + cfg.learner.update_epochs * cfg.learner.num_minibatches
-    assert [r["update"] for r in runs.read_metrics(fresh)] == [3]
+    assert [r["update"] for r in runs.read_metrics(fresh)] == [step + 1]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from conftest import subprocess_env
 
 import swarm_mjx
 from swarm_mjx import evaluate, restore
@@ -218,7 +218,7 @@ def test_learning_floor_coverage_3():
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("maac") / "coverage"
-    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "osmesa"), "PYTHONPATH": str(ROOT)}
+    env = subprocess_env()
     args = ["--preset", "smoke", "--scene", "coverage", "--num-seeds", "2", "--no-video", "--out", str(out)]
     proc = subprocess.run(
         [sys.executable, "train/maac_mjx.py", *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600

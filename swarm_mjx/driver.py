@@ -124,6 +124,14 @@ def _run_dir(cfg: Config, resume: Path | None) -> Path:
     return run_dir
 
 
+def init_seeds(init):
+    """``jit`` of ``init`` over a leading axis of keys, one seed after another (``lax.map``), not ``vmap``:
+    XLA's CPU runtime deadlocks in a vmapped init of 3 seeds (jax 0.10.2, a 2-core CPU: no progress, every
+    thread waiting, two of them in a batched LAPACK QR, i.e. the orthogonal initialisers, inside
+    ``ParallelBatchMap``). Training stays vmapped over seeds; only the init runs once per seed."""
+    return jax.jit(lambda keys: jax.lax.map(init, keys))
+
+
 def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) -> Outcome:
     """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be;
     ``deadline``, a ``time.monotonic()`` value: after its first chunk, stop cleanly, saved, before a chunk
@@ -131,7 +139,7 @@ def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) 
     cfg.validate()
     env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
     run_dir = _run_dir(cfg, resume)
-    init = jax.jit(jax.vmap(learner.init))
+    init = init_seeds(learner.init)
     state = init(jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds))
     done, resumed = 0, ""
     if resume is not None:

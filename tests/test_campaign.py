@@ -17,7 +17,7 @@ SHORT, LONG = "coverage-3-sparse", "coverage-3-dense"
 MANIFEST = {
     "defaults": {
         "preset": "smoke",
-        "seeds": 1,  # 2 vmapped seeds of the dense network hang in init on this CPU's jax 0.10.2 (see the report)
+        "seeds": 1,  # one seed keeps it short (several: test_ppo.py::test_success_rate_coverage_2_over_three_seeds)
         "set": {
             "run.updates_per_call": 2,
             "run.eval_episodes": 2,

@@ -11,7 +11,7 @@ import optax
 import pytest
 
 import swarm_mjx
-from swarm_mjx import evaluate, ppo, runs
+from swarm_mjx import driver, evaluate, ppo, runs
 from swarm_mjx.nn import make_network
 
 CFG = ppo.PPOConfig(num_envs=4, num_steps=8, num_minibatches=2, update_epochs=2, total_steps=4 * 8 * 4)
@@ -171,6 +171,31 @@ def test_learning_floor_coverage_3(dtype):
     # Rewards are negative distances: the trained policy should cut the random one's by at least 25%
     # (seen: -0.41 against -0.76 after these 80 updates).
     assert trained > 0.75 * random_rps, (trained, random_rps)
+
+
+def test_success_rate_coverage_2_over_three_seeds():
+    """A success rate, not only a reward: three seeds of coverage-2 (50-step episodes, the sparse GNN), trained
+    together (vmapped, initialised by the driver's ``init_seeds``), then 30 greedy episodes each, as the
+    paper evaluates. The random policy covers both landmarks in no episode."""
+    env = swarm_mjx.make("coverage", n_agents=2)
+    cfg = ppo.PPOConfig(
+        num_envs=16, num_steps=25, num_minibatches=4, update_epochs=4, total_steps=16 * 25 * 80, learning_rate=1e-3
+    )
+    net = make_network("sparse", hidden=64)
+    tr = ppo.make_train(cfg, env, net, updates_per_call=40)
+    state = driver.init_seeds(tr.init)(jax.random.split(jax.random.PRNGKey(0), 3))
+    update = jax.jit(jax.vmap(tr.update))
+    for _ in range(cfg.num_updates // 40):
+        state, _ = update(state)
+    scores = evaluate.make_periodic(env, net, 30)(state.params, jax.random.split(jax.random.PRNGKey(5), 3))
+
+    rand = evaluate._episodes(
+        env, lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32), jax.random.PRNGKey(5), 30
+    )
+    assert float(evaluate._scores(env, rand)["success_rate"]) == 0.0
+    # Seen after these 80 updates (32k env steps per seed): 0.57, 0.20, 0.40 (mean 0.39) on a 2-core CPU.
+    success = np.asarray(scores["success_rate"])
+    assert success.mean() >= 0.15 and (success > 0).sum() >= 2, success
 
 
 @pytest.mark.parametrize("capacity", [1, 3, 8], ids=["chunks-of-1", "chunks-of-3", "all"])

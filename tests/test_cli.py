@@ -199,7 +199,7 @@ def _adam_count(tree) -> int:
     return int(np.asarray(count).ravel()[0])
 
 
-def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path, capsys):
+def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path):
     first, _ = smoke_run  # at update 2, or 3 if test_resume_extends_the_run ran first
     cfg = config.read(first / "config.json")
     _, learner = restore.build(cfg)
@@ -215,10 +215,11 @@ def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path, capsys):
     fresh.mkdir()
     for name in (runs.PORTABLE, "config.json"):
         (fresh / name).write_bytes((first / name).read_bytes())
-    capsys.readouterr()
     total = 32 * (step + 1)
-    assert driver.main("ppo", ["--resume", str(fresh), "--total-steps", str(total), "--no-video"]) == 0
-    out = capsys.readouterr().out
+    # A subprocess, as test_resume_extends_the_run: the same flags, so the same programs from the cache.
+    proc = _run("train/ppo_mjx.py", "--resume", str(fresh), "--total-steps", str(total), "--no-video")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = proc.stdout
     assert f"at update {step} from its portable checkpoint" in out
     assert "fresh: env_state (new episodes, staggered)" in out
     after, meta = runs.load_portable(fresh / runs.PORTABLE, template)

@@ -28,13 +28,15 @@ def _run(*args, timeout=600):
 # (--total-steps, --no-video, --out), so that they load them from the persistent compilation cache: the
 # suite's time is mostly compiling.
 SMOKE = ("--preset", "smoke", "--scene", "soccer", "--updates-per-call", "2")
+STRAIGHT = 12  # the smoke run's updates (32 env steps each)
 
 
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "soccer"
-    # Two updates in one call: a resume to three must shorten its call rather than run to four.
-    proc = _run("train/ppo_mjx.py", *SMOKE, "--out", str(out))
+    # 12 updates in calls of 2: the straight run of the kill-and-resume test. A resume to 13 must shorten its
+    # call rather than run to 14.
+    proc = _run("train/ppo_mjx.py", *SMOKE, "--total-steps", str(32 * STRAIGHT), "--out", str(out))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return out, proc.stdout
 
@@ -53,7 +55,7 @@ def test_smoke_run_writes_every_file(smoke_run):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert any((out / "tb").iterdir())
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    assert [r["update"] for r in rows] == [1, 2]
+    assert [r["update"] for r in rows] == list(range(1, STRAIGHT + 1))
     assert {"reward_per_step", "loss/entropy", "attention_sparsity", "env_steps", "wall_time"} <= set(rows[0])
     ev = json.loads((out / "eval.json").read_text())
     assert ev["goal_red"] + ev["goal_blue"] + ev["draw"] == pytest.approx(1.0)
@@ -62,13 +64,14 @@ def test_smoke_run_writes_every_file(smoke_run):
 
 def test_resume_extends_the_run(smoke_run, tmp_path):
     out, _ = smoke_run
-    proc = _run("train/ppo_mjx.py", "--resume", str(out), "--total-steps", "96", "--no-video")
+    n = STRAIGHT + 1
+    proc = _run("train/ppo_mjx.py", "--resume", str(out), "--total-steps", str(32 * n), "--no-video")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stdout
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    assert [r["update"] for r in rows] == [1, 2, 3]
-    assert "3/3 updates" in proc.stdout and "4/3" not in proc.stdout
-    assert config.read(out / "config.json").learner.total_steps == 96
+    assert [r["update"] for r in rows] == list(range(1, n + 1))
+    assert f"{n}/{n} updates" in proc.stdout and f"{n + 1}/{n}" not in proc.stdout
+    assert config.read(out / "config.json").learner.total_steps == 32 * n
 
 
 def test_resume_refuses_flags_that_change_the_run(smoke_run, capsys):
@@ -113,38 +116,38 @@ def test_sizes_are_validated_before_anything_is_written(tmp_path, capsys, flags,
     assert not out.exists()
 
 
-def _state(run_dir: Path):
+def _state(run_dir: Path, step: int | None = None):
+    """(state, step) of the newest checkpoint, or of ``step``."""
     cfg = config.read(run_dir / "config.json")
     _, learner = restore.build(cfg)
+    template = restore.template(learner, cfg.run.num_seeds)
     with runs.Checkpoints(run_dir) as ckpt:
-        return ckpt.restore_newest(restore.template(learner, cfg.run.num_seeds))
+        return ckpt.restore_newest(template) if step is None else (ckpt.restore(template, step), step)
 
 
-def test_killed_and_resumed_run_equals_a_straight_run(tmp_path):
-    # 12 updates in calls of 2: the signal lands after the first call, so the run stops mid-way.
-    args = [*SMOKE, "--total-steps", "384", "--no-video"]
-    straight = _run("train/ppo_mjx.py", *args, "--out", str(tmp_path / "straight"))
-    assert straight.returncode == 0, straight.stderr[-3000:]
-
+def test_killed_and_resumed_run_equals_a_straight_run(smoke_run, tmp_path):
+    # The straight run is the smoke run (its update 12 is kept even once test_resume_extends_the_run has
+    # added a 13th); this one has its flags, in calls of 2, so the signal lands mid-way.
+    straight, _ = smoke_run
     killed = tmp_path / "killed"
-    cmd = [sys.executable, "train/ppo_mjx.py", *args, "--out", str(killed)]
-    proc = subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "train/ppo_mjx.py", *SMOKE, "--total-steps", str(32 * STRAIGHT), "--no-video"]
+    proc = subprocess.Popen([*cmd, "--out", str(killed)], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
     for line in proc.stdout:  # the first progress line: training has started
         if "updates" in line:
             proc.send_signal(signal.SIGTERM)
             break
     stdout, _ = proc.communicate(timeout=600)
     assert proc.returncode == 128 + signal.SIGTERM, stdout[-2000:]
-    assert "stopped at update" in stdout and "/12" in stdout and "12/12" not in stdout
+    assert "stopped at update" in stdout and f"/{STRAIGHT}" in stdout and f"{STRAIGHT}/{STRAIGHT}" not in stdout
 
     resumed = _run("train/ppo_mjx.py", "--resume", str(killed))
     assert resumed.returncode == 0, resumed.stderr[-3000:]
-    (a, step_a), (b, step_b) = _state(tmp_path / "straight"), _state(killed)
-    assert step_a == step_b == 12
+    (a, step_a), (b, step_b) = _state(straight, STRAIGHT), _state(killed)
+    assert step_a == step_b == STRAIGHT
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
     rows = runs.read_metrics(killed)
-    assert [r["update"] for r in rows] == list(range(1, 13))
+    assert [r["update"] for r in rows] == list(range(1, STRAIGHT + 1))
 
 
 def test_render_a_trained_checkpoint(smoke_run, tmp_path):
@@ -200,7 +203,7 @@ def _adam_count(tree) -> int:
 
 
 def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path):
-    first, _ = smoke_run  # at update 2, or 3 if test_resume_extends_the_run ran first
+    first, _ = smoke_run  # at update 12, or 13 once test_resume_extends_the_run has run
     cfg = config.read(first / "config.json")
     _, learner = restore.build(cfg)
     template = learner.portable(restore.template(learner, 1))

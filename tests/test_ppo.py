@@ -148,6 +148,12 @@ def test_cross_play_scores_reproduce_the_paper():
     }
 
 
+def _random_episodes(env, num_episodes: int) -> dict:
+    """``evaluate._episodes``' records of the uniform random policy (key 5, as the trained policies')."""
+    act = lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32)  # noqa: E731
+    return evaluate._episodes(env, act, jax.random.PRNGKey(5), num_episodes)
+
+
 @pytest.mark.parametrize("dtype", [None, jnp.bfloat16], ids=["float32", "bfloat16"])
 def test_learning_floor_coverage_3(dtype):
     """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin,
@@ -163,9 +169,7 @@ def test_learning_floor_coverage_3(dtype):
         state, _ = tr.update(state)
     trained = evaluate.evaluate(env, net, state.params, jax.random.PRNGKey(5), 32)["reward_per_step"]
 
-    rand = evaluate._episodes(
-        env, lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32), jax.random.PRNGKey(5), 32
-    )
+    rand = _random_episodes(env, 32)
     alive = rand["alive"]
     random_rps = float((rand["reward"] * alive).sum() / alive.sum())
     # Rewards are negative distances: the trained policy should cut the random one's by at least 25%
@@ -189,9 +193,7 @@ def test_success_rate_coverage_2_over_three_seeds():
         state, _ = update(state)
     scores = evaluate.make_periodic(env, net, 30)(state.params, jax.random.split(jax.random.PRNGKey(5), 3))
 
-    rand = evaluate._episodes(
-        env, lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32), jax.random.PRNGKey(5), 30
-    )
+    rand = _random_episodes(env, 30)
     assert float(evaluate._scores(env, rand)["success_rate"]) == 0.0
     # Seen after these 80 updates (32k env steps per seed): 0.57, 0.20, 0.40 (mean 0.39) on a 2-core CPU.
     success = np.asarray(scores["success_rate"])

@@ -149,6 +149,7 @@ class Checkpoints:
             ) from err
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
         out = [flat.get(jax.tree_util.keystr(p), x) for p, x in leaves]
+        out = [_placed_as(y, x) for (_, x), y in zip(leaves, out, strict=True)]
         return jax.tree_util.tree_unflatten(treedef, out)
 
     def restore_newest(self, template) -> tuple[Any, int]:
@@ -232,6 +233,19 @@ def portable_meta(path: Path) -> dict[str, Any]:
     """The counters ``save_portable`` stored (``update``, ``env_steps``, ``episodes``), without the arrays."""
     with np.load(path, allow_pickle=False) as f:
         return json.loads(str(f["__meta__"]))
+
+
+def _placed_as(restored, like):
+    """``restored`` placed as ``like`` is: on its sharding if it is committed to one, else uncommitted on the
+    default device, as a jitted function's outputs are. Orbax's arrays carry a sharding over an empty mesh:
+    a jitted update called on them compiled again at every call (each call's outputs carried yet another
+    sharding; 2-16 s a call for a coverage-3 PPO update on a CPU), and committed arrays where the run's own
+    are not would compile the update once more."""
+    if not isinstance(like, jax.Array) or restored is like:
+        return restored
+    if like.committed:
+        return jax.device_put(restored, like.sharding)
+    return jax.device_put(np.asarray(restored))
 
 
 def _by_path(tree) -> dict:

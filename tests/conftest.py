@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import os
+import subprocess
+import sys
 
 # MuJoCo reads MUJOCO_GL at its first import: headless OSMesa for the rendering tests on CPU machines.
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -16,24 +18,50 @@ os.environ.setdefault(
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
-import jax
-import pytest
+QUICK_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+"""XLA flags for this process and the CLI tests' subprocesses. Most tests spend their time compiling, and
+without LLVM's optimisation they compile faster: tests/test_env.py and tests/test_nn.py took 288 s instead of
+359 s, a coverage-3 smoke run of ``train/ppo_mjx.py`` 61 s instead of 80 s (cold, 2-core CPU;
+docs/BENCHMARKS.md). The learning tests run long enough for the slower code to cost more than it saves (the
+coverage-3 floors: 163 s and 191 s instead of 124 s each): ``full_optimisation`` runs those without them."""
+FRESH = "SWARM_MJX_TEST_FULL_OPTIMISATION"
+"""Set in the fresh pytest process of a ``full_optimisation`` test."""
+DEFAULT_XLA_FLAGS = os.environ.get("XLA_FLAGS", "")
+if not os.environ.get(FRESH):  # XLA reads its flags when the first backend starts, after this
+    os.environ["XLA_FLAGS"] = " ".join(x for x in (DEFAULT_XLA_FLAGS, QUICK_COMPILE) if x)
 
-import swarm_mjx
+import jax  # noqa: E402
+import pytest  # noqa: E402
+
+import swarm_mjx  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-QUICK_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
-"""XLA flags for the CLI tests' subprocesses, whose runs of a few updates spend most of their time compiling:
-without LLVM's optimisation a coverage-3 smoke run of ``train/ppo_mjx.py`` took 61 s instead of 80 s, cold,
-on a 2-core CPU (docs/BENCHMARKS.md). Not for this process: the learning-floor tests run 80 updates, and
-ran slower under these flags (163 s and 191 s instead of 124 s each)."""
 
 
 def subprocess_env(**extra: str) -> dict[str, str]:
-    """The environment for a subprocess run of the CLIs: this one's (the compilation cache included), the
-    repository on ``PYTHONPATH``, headless GL, ``QUICK_COMPILE`` added to ``XLA_FLAGS`` (and ``extra``'s)."""
-    flags = " ".join(x for x in (os.environ.get("XLA_FLAGS", ""), QUICK_COMPILE, extra.pop("XLA_FLAGS", "")) if x)
+    """The environment for a subprocess run of the CLIs: this one's (the compilation cache and
+    ``QUICK_COMPILE`` included), the repository on ``PYTHONPATH``, headless GL, and ``extra``'s."""
+    flags = " ".join(x for x in (os.environ.get("XLA_FLAGS", ""), extra.pop("XLA_FLAGS", "")) if x)
     return {**os.environ, "MUJOCO_GL": os.environ["MUJOCO_GL"], "PYTHONPATH": ROOT, "XLA_FLAGS": flags, **extra}
+
+
+def full_optimisation(test):
+    """Run ``test`` in a fresh pytest process with XLA's default flags (not ``QUICK_COMPILE``): for the
+    learning tests, whose time is mostly running compiled code. Its output comes back on failure."""
+
+    @functools.wraps(test)
+    def wrapper(*args, **kwargs):
+        if os.environ.get(FRESH):
+            return test(*args, **kwargs)
+        nodeid = os.environ["PYTEST_CURRENT_TEST"].rsplit(" (", 1)[0]
+        env = {**os.environ, FRESH: "1", "XLA_FLAGS": DEFAULT_XLA_FLAGS, "PYTHONPATH": ROOT}
+        env.pop("PYTEST_XDIST_WORKER", None)
+        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "-rA", nodeid]
+        proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+        print(proc.stdout[-4000:])
+        assert proc.returncode == 0, f"{nodeid} in a fresh process:\n{proc.stdout[-6000:]}{proc.stderr[-2000:]}"
+
+    return wrapper
 
 
 SMALL = dict.fromkeys(swarm_mjx.SCENES, {"n_agents": 4})

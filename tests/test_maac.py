@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
-from conftest import subprocess_env
+from conftest import full_optimisation, subprocess_env
 
 import swarm_mjx
 from swarm_mjx import evaluate, restore
@@ -185,6 +185,7 @@ def _random_rps(env, key, episodes):
     return float((rand["reward"] * alive).sum() / alive.sum())
 
 
+@full_optimisation
 def test_learning_floor_coverage_3():
     """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin."""
     env = swarm_mjx.make("coverage", n_agents=3, episode_length=25)

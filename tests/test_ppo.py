@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import pytest
+from conftest import full_optimisation
 
 import swarm_mjx
 from swarm_mjx import driver, evaluate, ppo, runs
@@ -110,8 +111,13 @@ def test_resume_is_bitwise_exact(tmp_path, trainer):
     template = trainer.init(jax.random.PRNGKey(99))  # any state of the right structure
     with runs.Checkpoints(tmp_path) as ck:
         state = ck.restore(template)
+    # Placed as the run's own arrays (orbax's sharding made the update compile again at every call).
+    for a, b in zip(jax.tree.leaves(template), jax.tree.leaves(state), strict=True):
+        assert b.sharding == a.sharding and b.committed == a.committed
+    compiled = trainer.update._cache_size()
     for _ in range(2):
         state, _ = trainer.update(state)
+    assert trainer.update._cache_size() == compiled  # the restored state ran the program already compiled
     for a, b in zip(jax.tree.leaves(straight), jax.tree.leaves(state), strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -154,29 +160,33 @@ def _random_episodes(env, num_episodes: int) -> dict:
     return evaluate._episodes(env, act, jax.random.PRNGKey(5), num_episodes)
 
 
-@pytest.mark.parametrize("dtype", [None, jnp.bfloat16], ids=["float32", "bfloat16"])
-def test_learning_floor_coverage_3(dtype):
-    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin,
-    with float32 activations and with bfloat16 ones (float32 parameters, optimizer state and losses)."""
+def _random_reward_per_step(env, num_episodes: int) -> float:
+    rand = _random_episodes(env, num_episodes)
+    return float(evaluate._scores(env, rand)["reward_per_step"])
+
+
+@full_optimisation
+def test_learning_floor_coverage_3_bfloat16():
+    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin with
+    bfloat16 activations (float32 parameters, optimizer state and losses); float32's floor, over three seeds,
+    is in ``test_success_rate_coverage_2_over_three_seeds``."""
     env = swarm_mjx.make("coverage", n_agents=3, episode_length=25)
     cfg = ppo.PPOConfig(
         num_envs=16, num_steps=25, num_minibatches=4, update_epochs=4, total_steps=16 * 25 * 80, learning_rate=1e-3
     )
-    net = make_network("sparse", hidden=64, dtype=dtype)
+    net = make_network("sparse", hidden=64, dtype=jnp.bfloat16)
     tr = ppo.make_train(cfg, env, net, updates_per_call=20)
     state = tr.init(jax.random.PRNGKey(0))
     for _ in range(cfg.num_updates // 20):
         state, _ = tr.update(state)
     trained = evaluate.evaluate(env, net, state.params, jax.random.PRNGKey(5), 32)["reward_per_step"]
-
-    rand = _random_episodes(env, 32)
-    alive = rand["alive"]
-    random_rps = float((rand["reward"] * alive).sum() / alive.sum())
+    random_rps = _random_reward_per_step(env, 32)
     # Rewards are negative distances: the trained policy should cut the random one's by at least 25%
-    # (seen: -0.41 against -0.76 after these 80 updates).
+    # (seen with float32: -0.41 against -0.76 after these 80 updates).
     assert trained > 0.75 * random_rps, (trained, random_rps)
 
 
+@full_optimisation
 def test_success_rate_coverage_2_over_three_seeds():
     """A success rate, not only a reward: three seeds of coverage-2 (50-step episodes, the sparse GNN), trained
     together (vmapped, initialised by the driver's ``init_seeds``), then 30 greedy episodes each, as the
@@ -193,11 +203,15 @@ def test_success_rate_coverage_2_over_three_seeds():
         state, _ = update(state)
     scores = evaluate.make_periodic(env, net, 30)(state.params, jax.random.split(jax.random.PRNGKey(5), 3))
 
-    rand = _random_episodes(env, 30)
-    assert float(evaluate._scores(env, rand)["success_rate"]) == 0.0
+    random = evaluate._scores(env, _random_episodes(env, 30))
+    assert float(random["success_rate"]) == 0.0
     # Seen after these 80 updates (32k env steps per seed): 0.57, 0.20, 0.40 (mean 0.39) on a 2-core CPU.
     success = np.asarray(scores["success_rate"])
     assert success.mean() >= 0.15 and (success > 0).sum() >= 2, success
+    # The float32 learning floor: every seed's reward per step (negative distances) cuts the random policy's
+    # by at least 25% (seen: -0.45, -0.47, -0.46 against -1.03).
+    rps = np.asarray(scores["reward_per_step"])
+    assert (rps > 0.75 * float(random["reward_per_step"])).all(), (rps, float(random["reward_per_step"]))
 
 
 @pytest.mark.parametrize("capacity", [1, 3, 8], ids=["chunks-of-1", "chunks-of-3", "all"])

@@ -1,5 +1,6 @@
 """Soccer with and without the entity-type one-hot: the same PPO run (the CPU preset, one seed), then the
-greedy team against a uniformly random one, as red and as blue. Prints a table and writes JSON.
+greedy team against a uniformly random one, as red and as blue (``evaluate.versus_random``). Prints a table
+and writes JSON.
 
     python scripts/soccer_entity_types.py                         # both arms, the CPU preset's budget
     python scripts/soccer_entity_types.py --types on --total-steps 32768 --out runs/types-on.json
@@ -16,11 +17,10 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import acting, config, evaluate
+from swarm_mjx import config, evaluate
 from swarm_mjx.learners import LEARNERS
 
 
@@ -40,27 +40,6 @@ def train(env, cfg: config.Config, per_call: int):
         rows.append(row)
         print(json.dumps(row), flush=True)
     return learner.network, state.params, rows
-
-
-def versus_random(env, network, params, key, episodes: int) -> dict[str, float]:
-    """The greedy team's win, loss and draw rates against uniformly random actions, playing each colour, and
-    its shaped reward per step (goals, ball progress, approach to the ball: its side of the zero-sum reward)."""
-    greedy = acting.greedy_policy(network, params)
-    wins = losses = reward = 0.0
-    for side, k in zip((0, 1), jax.random.split(key), strict=True):
-        mine = jnp.asarray(env.team == side)
-
-        def act(obs, key, mine=mine):
-            action, _ = greedy(obs, key)
-            return jnp.where(mine, action, jax.random.randint(key, action.shape, 0, env.num_actions, jnp.int32))
-
-        rec = evaluate._episodes(env, act, k, episodes)
-        ended = [evaluate._ended(rec, metric) for metric in env.outcomes]  # team 0's goals, team 1's
-        wins += float(ended[side].mean()) / 2
-        losses += float(ended[1 - side].mean()) / 2
-        alive = rec["alive"]
-        reward += (1 - 2 * side) * float((rec["reward"] * alive).sum() / alive.sum()) / 2  # rec: team 0's reward
-    return {"win": wins, "loss": losses, "draw": 1.0 - wins - losses, "reward_per_step": reward}
 
 
 def main() -> None:
@@ -90,7 +69,7 @@ def main() -> None:
             "entity_shape": list(jax.eval_shape(env.reset, key).obs.entities.shape),
             "train_wall_s": wall,
             "env_steps": curve[-1]["env_steps"],
-            "vs_random": versus_random(env, network, params, key, args.episodes),
+            "vs_random": evaluate.versus_random(env, network, params, key, args.episodes),
             "selfplay_goals_per_episode": selfplay["goal_red"] + selfplay["goal_blue"],
             "curve": curve,
         }

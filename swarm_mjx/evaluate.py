@@ -111,6 +111,55 @@ def play_match(env, red, blue, key, episodes: int = 50) -> tuple[int, int, int]:
     return red_w, blue_w, episodes - red_w - blue_w
 
 
+def versus_random(env, network, params, key, episodes: int = 64) -> dict[str, float]:
+    """The greedy team against a team of uniformly random actions, ``episodes`` as red and as many as blue,
+    beside two random teams: what a short run has learned when it cannot yet beat itself.
+
+    Returns ``win``, ``loss``, ``draw`` (rates over both colours), ``reward_per_step`` (the team's own
+    side of the zero-sum reward, shaping included: 0 on average between equal teams) and, where the scene
+    has a ball, ``ball_distance``: the team's nearest agent's mean distance to it (m) over the steps played;
+    each also as ``random/<name>`` for a random team against a random team. The four games (greedy as red,
+    as blue; random as red, as blue) are one jitted program: the team and the policy are data, not closures.
+    """
+    if env.num_teams != 2 or len(env.outcomes) != 2:
+        raise ValueError(f"versus_random needs a scene of two teams with an outcome each; {env.name} is not one")
+    greedy = acting.greedy_policy(network, params)
+    team = jnp.asarray(env.team)
+    qvel = jnp.zeros(env.mj_model.nv)
+
+    def game(side, learned, key):
+        def act(obs, k):
+            k_net, k_rand = jax.random.split(k)
+            mine = (team == side) & learned
+            return jnp.where(mine, greedy(obs, k_net)[0], jax.random.randint(k_rand, team.shape, 0, env.num_actions))
+
+        rec = acting.records(env, act, key, env.config.episode_length, episodes, auto_reset=False)
+        rec = _team0(env, rec)
+        alive = rec["alive"] * 1.0  # [T, E]
+        ended = [_ended(rec, metric) for metric in env.outcomes]  # [E] red scored, blue scored
+        sign = jnp.where(side == 0, 1.0, -1.0)  # rec["reward"] is team 0's side
+        out = {
+            "win": jnp.where(side == 0, ended[0], ended[1]).mean(),
+            "loss": jnp.where(side == 0, ended[1], ended[0]).mean(),
+            "reward_per_step": sign * (rec["reward"] * alive).sum() / alive.sum(),
+        }
+        if env.has_ball:
+            snap = jax.vmap(jax.vmap(lambda q, m: env.snapshot(q, qvel, m)))(rec["qpos"], rec["mocap_pos"])
+            d = jnp.linalg.norm(snap.pos - snap.ball_pos[..., None, :], axis=-1)  # [T, E, N]
+            nearest = jnp.where(team == side, d, jnp.inf).min(-1)
+            out["ball_distance"] = (nearest * alive).sum() / alive.sum()
+        return out
+
+    sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
+    res = jax.device_get(jax.jit(jax.vmap(game))(sides, learned, jax.random.split(key, 4)))
+    out: dict[str, float] = {}
+    for prefix, games in (("", slice(0, 2)), ("random/", slice(2, 4))):
+        for name, values in res.items():
+            out[prefix + name] = float(np.mean(values[games]))
+        out[prefix + "draw"] = 1.0 - out[prefix + "win"] - out[prefix + "loss"]
+    return out
+
+
 def cross_play(env, teams: dict[str, tuple], key, episodes: int = 50) -> dict[str, Any]:
     """The paper's tournament: every (red algorithm, blue algorithm) pair, ``episodes`` episodes each.
 

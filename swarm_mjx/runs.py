@@ -238,12 +238,12 @@ def portable_meta(path: Path) -> dict[str, Any]:
 def _placed_as(restored, like):
     """``restored`` placed as ``like`` is: on its sharding if it is committed to one, else uncommitted on the
     default device, as a jitted function's outputs are. Orbax's arrays carry a sharding over an empty mesh:
-    a jitted update called on them compiled again at every call (each call's outputs carried yet another
-    sharding; 2-16 s a call for a coverage-3 PPO update on a CPU), and committed arrays where the run's own
-    are not would compile the update once more."""
-    if not isinstance(like, jax.Array) or restored is like:
+    a jitted update called on them compiled again at every call (its jit cache grew by a program a call;
+    2-16 s a call for a coverage-3 PPO update on a CPU), and committed arrays where the run's own are not
+    would compile it once more."""
+    if restored is like:  # a zero-size leaf, taken from the template
         return restored
-    if like.committed:
+    if isinstance(like, jax.Array) and like.committed:
         return jax.device_put(restored, like.sharding)
     return jax.device_put(np.asarray(restored))
 

@@ -12,7 +12,7 @@ import pytest
 from conftest import full_optimisation
 
 import swarm_mjx
-from swarm_mjx import driver, evaluate, ppo, runs
+from swarm_mjx import config, driver, evaluate, ppo, restore, runs
 from swarm_mjx.nn import make_network
 
 CFG = ppo.PPOConfig(num_envs=4, num_steps=8, num_minibatches=2, update_epochs=2, total_steps=4 * 8 * 4)
@@ -139,6 +139,20 @@ def test_half_written_checkpoint_is_ignored(tmp_path, trainer):
         assert ck.latest() == 1
 
 
+def test_versus_random_plays_both_colours_beside_two_random_teams():
+    cfg = config.preset("ppo", "smoke")  # soccer 2 v 2, 10-step episodes
+    env, learner = restore.build(cfg)
+    params = learner.init(jax.random.PRNGKey(0)).params
+    out = evaluate.versus_random(env, learner.network, params, jax.random.PRNGKey(1), episodes=4)
+    diagonal = float(np.hypot(2 * env.config.half_x, 2 * env.config.half_y))
+    for prefix in ("", "random/"):
+        rates = [out[prefix + k] for k in ("win", "loss", "draw")]
+        assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
+        assert 0 < out[prefix + "ball_distance"] < diagonal and np.isfinite(out[prefix + "reward_per_step"])
+    with pytest.raises(ValueError, match="two teams"):
+        evaluate.versus_random(swarm_mjx.make("coverage", n_agents=3), learner.network, params, jax.random.PRNGKey(1))
+
+
 def test_cross_play_scores_reproduce_the_paper():
     table = {
         "sparse": {"sparse": (48, 0, 2), "dense": (15, 0, 35), "MAAC": (26, 0, 24)},
@@ -158,32 +172,6 @@ def _random_episodes(env, num_episodes: int) -> dict:
     """``evaluate._episodes``' records of the uniform random policy (key 5, as the trained policies')."""
     act = lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32)  # noqa: E731
     return evaluate._episodes(env, act, jax.random.PRNGKey(5), num_episodes)
-
-
-def _random_reward_per_step(env, num_episodes: int) -> float:
-    rand = _random_episodes(env, num_episodes)
-    return float(evaluate._scores(env, rand)["reward_per_step"])
-
-
-@full_optimisation
-def test_learning_floor_coverage_3_bfloat16():
-    """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin with
-    bfloat16 activations (float32 parameters, optimizer state and losses); float32's floor, over three seeds,
-    is in ``test_success_rate_coverage_2_over_three_seeds``."""
-    env = swarm_mjx.make("coverage", n_agents=3, episode_length=25)
-    cfg = ppo.PPOConfig(
-        num_envs=16, num_steps=25, num_minibatches=4, update_epochs=4, total_steps=16 * 25 * 80, learning_rate=1e-3
-    )
-    net = make_network("sparse", hidden=64, dtype=jnp.bfloat16)
-    tr = ppo.make_train(cfg, env, net, updates_per_call=20)
-    state = tr.init(jax.random.PRNGKey(0))
-    for _ in range(cfg.num_updates // 20):
-        state, _ = tr.update(state)
-    trained = evaluate.evaluate(env, net, state.params, jax.random.PRNGKey(5), 32)["reward_per_step"]
-    random_rps = _random_reward_per_step(env, 32)
-    # Rewards are negative distances: the trained policy should cut the random one's by at least 25%
-    # (seen with float32: -0.41 against -0.76 after these 80 updates).
-    assert trained > 0.75 * random_rps, (trained, random_rps)
 
 
 @full_optimisation

@@ -69,6 +69,10 @@ class RunConfig:
     evaluates; each is logged to eval.jsonl at the first chunk boundary past the mark. 0: none."""
     eval_interval_episodes: int = 30
     """Greedy episodes per seed in each of those evaluations (one batched jitted rollout)."""
+    init_from: Path | None = None
+    """Start from the parameters of this run folder's portable checkpoint (or of a ``.npz`` one): a new run
+    with its own optimiser, counters and episodes (a warm start: fine-tuning, or a curriculum over n, since
+    the network does not depend on n). Its network config must be this run's; the scene's size may differ."""
 
     def validate(self) -> None:
         for name in ("num_seeds", "eval_episodes", "updates_per_call", "devices", "eval_interval_episodes"):
@@ -214,10 +218,16 @@ def preset(algo: str, name: str = "default") -> Config:
 
 
 # ----- JSON -------------------------------------------------------------------------------------------
+_PATHS = ("out", "init_from")
+"""The run fields that are paths (strings in JSON)."""
+
+
 def to_dict(cfg: Config) -> dict[str, Any]:
     """The tree as plain JSON values (paths as strings)."""
     out = dataclasses.asdict(cfg)
-    out["run"]["out"] = None if cfg.run.out is None else str(cfg.run.out)
+    for name in _PATHS:
+        value = getattr(cfg.run, name)
+        out["run"][name] = None if value is None else str(value)
     return out
 
 
@@ -226,7 +236,8 @@ def from_dict(d: dict[str, Any]) -> Config:
     try:
         spec = LEARNERS[d["algo"]]
         run = dict(d["run"])
-        run["out"] = None if run["out"] is None else Path(run["out"])
+        for name in _PATHS:
+            run[name] = None if run.get(name) is None else Path(run[name])
         return Config(
             algo=d["algo"],
             preset=d["preset"],

@@ -10,7 +10,8 @@ MP4 with the communication graph. A learner plugs in through
 
 ``main(algo)`` is the command line: ``--preset NAME`` picks a whole config, tyro's flags override its
 fields, and ``--resume RUN`` continues a run folder from its newest readable checkpoint (bitwise exact), or,
-where it holds only a portable one, from that one with fresh episodes.
+where it holds only a portable one, from that one with fresh episodes; ``--init-from RUN`` starts a new run
+from another's parameters (``warm_start``).
 """
 
 from __future__ import annotations
@@ -141,16 +142,18 @@ def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) 
     run_dir = _run_dir(cfg, resume)
     init = init_seeds(learner.init)
     state = init(jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds))
-    done, resumed = 0, ""
+    done, said = 0, ""
     if resume is not None:
-        state, done, resumed = _restore(run_dir, cfg, learner, init, state)
+        state, done, said = _restore(run_dir, cfg, learner, init, state)
+    elif cfg.run.init_from is not None:
+        state, said = warm_start(cfg, learner, state)
     # Nothing is written before this line: a config or a folder that cannot run has raised above.
     run_dir.mkdir(parents=True, exist_ok=True)
     config.write(run_dir / "config.json", dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out=run_dir)))
     kept = _keep_rows(run_dir / "metrics.jsonl", done)
     progress = _Progress(kept, _keep_rows(run_dir / "eval.jsonl", done), cfg.run.num_seeds)
-    if resumed:
-        print(resumed, flush=True)
+    if said:
+        print(said, flush=True)
     if cfg.preset == "cpu":
         print(
             f"no GPU found: this is a small CPU run ({cfg.learner.total_steps:,} env steps); on a GPU the default "
@@ -201,6 +204,35 @@ def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
             f"{cfg.learner.total_steps}; pass a larger --total-steps"
         )
     return state, done, how
+
+
+def warm_start(cfg: Config, learner: Learner, state):
+    """(the fresh state acting with the parameters of ``run.init_from``, the line that says so); ValueError
+    where they were trained by another learner or network config (as far as the source records it) or do not
+    fit this network's shapes."""
+    source = Path(cfg.run.init_from)
+    path = source / runs.PORTABLE if source.is_dir() else source
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"--init-from {source}: expected a run folder holding {runs.PORTABLE} or a portable checkpoint (.npz)"
+        )
+    params, meta = runs.load_params(path, state.params)
+    recorded = path.parent / "config.json"
+    saved = meta.get("config") or (runs.read_json(recorded) if recorded.is_file() else None)
+    if saved is not None:
+        src = config.from_dict(saved)
+        if src.algo != cfg.algo:
+            raise ValueError(f"--init-from {source} holds {src.algo} parameters; this is a {cfg.algo} run")
+        changed = [p for p in config.differences(src, cfg) if p.startswith("network.")]
+        if changed:
+            named = ", ".join(f"{config.flag(p)} {_value(src, p)!r} (this run: {_value(cfg, p)!r})" for p in changed)
+            raise ValueError(f"--init-from {source} was trained with {named}; pass the same network flags")
+    state = jax.vmap(learner.warm_start)(state, params)
+    where = f"{src.env.scene}, {src.env.n_agents or 'default'} agents, " if saved is not None else ""
+    return state, (
+        f"initialised from the parameters of {path} ({where}{meta.get('env_steps', 0):,} env steps); "
+        "fresh optimiser state, counters and episodes"
+    )
 
 
 def _keep_rows(path: Path, done: int) -> list[dict]:

@@ -15,7 +15,7 @@ import math
 import os
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import chex
 import jax
@@ -227,6 +227,39 @@ def load_portable(path: Path, template) -> tuple[Any, dict[str, Any]]:
             )
         out.append(got)
     return jax.tree_util.tree_unflatten(treedef, out), json.loads(str(stored["__meta__"]))
+
+
+class ParamsOnly(NamedTuple):
+    """A portable checkpoint cut to its parameters (a shipped policy): the same array names as a run's."""
+
+    params: Any
+
+
+def load_params(path: Path, template) -> tuple[Any, dict[str, Any]]:
+    """(parameters shaped like ``template`` [S, ...], meta) from a portable checkpoint, whole or cut to its
+    parameters (``ParamsOnly``): seed i from the file's seed i where it holds S seeds, every seed from its one
+    where it holds one. ValueError naming the file and the first array that does not fit."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            stored = {k: f[k] for k in f.files if k.startswith(".params")}
+            meta = json.loads(str(f["__meta__"]))
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"{path} is not a readable portable checkpoint: {err}") from err
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    seeds = np.shape(leaves[0][1])[0]
+    held = {v.shape[0] for v in stored.values()}
+    if held - {1, seeds}:
+        raise ValueError(f"{path} holds the parameters of {sorted(held)[0]} seeds; this run has {seeds} (--num-seeds)")
+    out = []
+    for p, x in leaves:
+        name, want = ".params" + jax.tree_util.keystr(p), np.shape(x)
+        got = stored.get(name)
+        if got is None or got.shape[1:] != want[1:] or got.dtype != np.asarray(x).dtype:
+            found = "missing" if got is None else f"{got.dtype}{list(got.shape[1:])}"
+            expected = f"{np.asarray(x).dtype}{list(want[1:])}"
+            raise ValueError(f"{path} does not fit this run's network: {name} is {found}, expected {expected}")
+        out.append(np.broadcast_to(got, want).copy())
+    return jax.tree_util.tree_unflatten(treedef, out), meta
 
 
 def portable_meta(path: Path) -> dict[str, Any]:

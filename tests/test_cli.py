@@ -3,6 +3,7 @@ driver refuses (conflicting resume flags, a stale folder, bad sizes) before it w
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import subprocess
@@ -229,3 +230,53 @@ def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path):
     assert meta["update"] == step + 1 and meta["env_steps"] == total and int(after.update[0]) == step + 1
     assert _adam_count(after) == _adam_count(saved) + cfg.learner.update_epochs * cfg.learner.num_minibatches
     assert [r["update"] for r in runs.read_metrics(fresh)] == [step + 1]
+
+
+def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_path):
+    source, _ = smoke_run  # soccer 2 v 2
+    saved = config.read(source / "config.json")
+    cfg = dataclasses.replace(
+        saved,
+        env=dataclasses.replace(saved.env, n_agents=6),  # 3 v 3: the network does not depend on n
+        run=dataclasses.replace(saved.run, out=tmp_path / "b", init_from=source, num_seeds=2),
+    )
+    assert config.from_dict(config.to_dict(cfg)) == cfg
+    _, learner = restore.build(cfg)
+    init = driver.init_seeds(learner.init)
+    fresh = init(jax.random.split(jax.random.PRNGKey(1), 2))
+    state, said = driver.warm_start(cfg, learner, fresh)
+    assert f"initialised from the parameters of {source / runs.PORTABLE} (soccer, 4 agents" in said
+    src, _ = runs.load_portable(source / runs.PORTABLE, learner.portable(restore.template(learner, 1)))
+    for got, want in zip(jax.tree.leaves(state.params), jax.tree.leaves(src.params), strict=True):
+        for seed in range(2):  # the source's one seed, for each of this run's seeds
+            np.testing.assert_array_equal(got[seed], want[0])
+    for name in ("opt_state", "env_state", "key", "update"):  # the rest stays as init made it
+        for got, want in zip(jax.tree.leaves(getattr(state, name)), jax.tree.leaves(getattr(fresh, name)), strict=True):
+            np.testing.assert_array_equal(got, want)
+    assert _adam_count(state) == 0
+
+    wider = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=2 * cfg.network.hidden))
+    with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
+        driver.warm_start(wider, learner, fresh)
+    empty = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=tmp_path))
+    with pytest.raises(FileNotFoundError, match="expected a run folder holding portable.npz"):
+        driver.warm_start(empty, learner, fresh)
+
+
+def test_init_from_a_file_of_parameters_only_checks_their_shapes(smoke_run, tmp_path):
+    source, _ = smoke_run
+    cfg = config.read(source / "config.json")
+    _, learner = restore.build(cfg)
+    src, meta = runs.load_portable(source / runs.PORTABLE, learner.portable(restore.template(learner, 1)))
+    cut = tmp_path / "policy.npz"  # a shipped policy: no config.json beside it, none in its meta
+    runs.save_portable(cut, runs.ParamsOnly(src.params), {"env_steps": meta["env_steps"]})
+    assert cut.stat().st_size < (source / runs.PORTABLE).stat().st_size
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=cut))
+    fresh = driver.init_seeds(learner.init)(jax.random.split(jax.random.PRNGKey(1), 1))
+    state, _ = driver.warm_start(cfg, learner, fresh)
+    for got, want in zip(jax.tree.leaves(state.params), jax.tree.leaves(src.params), strict=True):
+        np.testing.assert_array_equal(got, want)
+    wider = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=2 * cfg.network.hidden))
+    _, other = restore.build(wider)
+    with pytest.raises(ValueError, match="does not fit this run's network"):
+        driver.warm_start(wider, other, driver.init_seeds(other.init)(jax.random.split(jax.random.PRNGKey(1), 1)))

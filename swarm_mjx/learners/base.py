@@ -29,6 +29,9 @@ class Learner(NamedTuple):
     """Updates the config asks for."""
     max_updates_per_call: int | None
     """Cap on the default number of updates per jitted call (None: no cap)."""
+    warm_start: Callable[[Any, Any], Any]
+    """(fresh state of one seed, params) -> that state acting with ``params`` (``--init-from``); its optimiser
+    state, counters and episodes stay as ``init`` made them. A learner with target networks sets them too."""
 
 
 class LearnerSpec(NamedTuple):

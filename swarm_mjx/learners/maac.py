@@ -532,7 +532,12 @@ def make_learner(config: MAACConfig, network: MAACNetwork, env) -> base.Learner:
     def portable(runner: RunnerState) -> RunnerState:
         return checkpointable(runner)._replace(env_state=None)
 
-    return base.Learner(trainer.network, trainer.init, make_update, checkpointable, portable, None, spu, n, None)
+    def warm_start(runner: RunnerState, params) -> RunnerState:
+        return runner._replace(params=params, target_params=params)
+
+    return base.Learner(
+        trainer.network, trainer.init, make_update, checkpointable, portable, None, spu, n, None, warm_start
+    )
 
 
 SPEC = base.LearnerSpec("maac", MAACConfig, MAACNetwork, make_learner)

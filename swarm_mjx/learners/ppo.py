@@ -64,8 +64,11 @@ def make_learner(config: ppo.PPOConfig, network: GNNConfig, env) -> Learner:
     def portable(state):
         return state._replace(env_state=None)
 
+    def warm_start(state, params):
+        return state._replace(params=params)
+
     steps, updates = config.steps_per_update, config.num_updates
-    return Learner(net, init, make_update, lambda s: s, portable, shard, steps, updates, 10)
+    return Learner(net, init, make_update, lambda s: s, portable, shard, steps, updates, 10, warm_start)
 
 
 SPEC = LearnerSpec("ppo", ppo.PPOConfig, GNNConfig, make_learner)

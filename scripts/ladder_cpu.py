@@ -4,6 +4,11 @@ policy's success rate over 30 episodes after every ``--eval-every`` env steps, a
 
     python scripts/ladder_cpu.py --ns 1 2 3 --attentions dense sparse --total-steps 200000
     python scripts/ladder_cpu.py --ns 3 --lr 3e-4 1e-3 --num-envs 64 --out runs/ladder-lr.json
+    python scripts/ladder_cpu.py --ns 2 3 5 --curriculum --out runs/ladder-curriculum.json
+
+``--curriculum``: each size after the first starts from the parameters the size before it ended with (the
+network does not depend on n; ``Learner.warm_start``: a fresh optimiser and episodes), so its steps to
+success compare with the same size trained from scratch.
 
 Hyperparameters are flags so that what was tried can be written down beside what it gave (docs/RESULTS.md).
 """
@@ -30,7 +35,8 @@ def steps_to(curve: list[dict], level: float) -> int | None:
     return next((row["env_steps"] for row in curve if row["success_rate"] >= level), None)
 
 
-def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
+def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, init_n=None) -> tuple[dict, object]:
+    """(the row, the final parameters); ``init_params``: start from these (trained at ``init_n`` agents)."""
     env = swarm_mjx.make(scene, n_agents=n, episode_length=episode_length)
     base = config.preset("ppo", "cpu")
     learner_cfg = dataclasses.replace(
@@ -46,6 +52,8 @@ def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
     state = jax.jit(learner.init)(jax.random.PRNGKey(seed))
+    if init_params is not None:
+        state = learner.warm_start(state, init_params)
     update = jax.jit(learner.make_update(per_call))
     score = evaluate.make_periodic(env, learner.network, 30)  # over a leading seeds axis
     add_seed_axis = jax.jit(lambda tree: jax.tree.map(lambda x: x[None], tree))
@@ -68,6 +76,7 @@ def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
     return {
         "scene": scene,
         "n_agents": n,
+        "init_from_n": init_n,
         "attention": attention,
         "seed": seed,
         "learning_rate": lr,
@@ -75,7 +84,7 @@ def run(scene, n, attention, seed, args, lr, episode_length) -> dict:
         "to_50": steps_to(curve, 0.5),
         "to_80": steps_to(curve, 0.8),
         "curve": curve,
-    }
+    }, state.params
 
 
 def main() -> None:
@@ -84,6 +93,7 @@ def main() -> None:
     p.add_argument("--ns", type=int, nargs="+", default=[1, 2, 3])
     p.add_argument("--attentions", nargs="+", default=["dense"], choices=("sparse", "dense", "sparsemax"))
     p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--first-seed", type=int, default=0, help="seeds run from this one up")
     p.add_argument("--lr", type=float, nargs="+", default=[1e-3])
     p.add_argument("--episode-length", type=int, nargs="+", default=[50])
     p.add_argument("--num-envs", type=int, default=64)
@@ -94,21 +104,31 @@ def main() -> None:
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")
     p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")
+    p.add_argument("--curriculum", action="store_true", help="each n starts from the previous n's parameters")
     p.add_argument("--out", type=Path, default=Path("runs/ladder_cpu.json"))
     args = p.parse_args()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
-    grid = itertools.product(args.ns, args.attentions, args.lr, args.episode_length, range(args.seeds))
-    for n, attention, lr, length, seed in grid:
-        rows.append(run(args.scene, n, attention, seed, args, lr, length))
-        args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}, indent=1))
-    print("| n | attention | lr | episode | seed | steps to 50% | steps to 80% | last success | wall s |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    grid = itertools.product(
+        args.attentions, args.lr, args.episode_length, range(args.first_seed, args.first_seed + args.seeds)
+    )
+    for attention, lr, length, seed in grid:
+        params, prev = None, None  # n varies fastest: a curriculum carries the parameters along it
+        for n in args.ns:
+            row, final = run(args.scene, n, attention, seed, args, lr, length, params, prev)
+            rows.append(row)
+            if args.curriculum:
+                params, prev = final, n
+            record = {"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}
+            args.out.write_text(json.dumps(record, indent=1))
+    print("| n | from n | attention | lr | episode | seed | steps to 50% | steps to 80% | last success | wall s |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         last = r["curve"][-1]
         print(
-            f"| {r['n_agents']} | {r['attention']} | {r['learning_rate']:g} | {r['episode_length']} | {r['seed']} "
-            f"| {r['to_50']} | {r['to_80']} | {last['success_rate']:.2f} | {last['wall_s']} |"
+            f"| {r['n_agents']} | {r['init_from_n'] or '-'} | {r['attention']} | {r['learning_rate']:g} "
+            f"| {r['episode_length']} | {r['seed']} | {r['to_50']} | {r['to_80']} | {last['success_rate']:.2f} "
+            f"| {last['wall_s']} |"
         )
 
 

@@ -12,6 +12,7 @@ MAAC's networks and the PettingZoo wrapper.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -63,6 +64,21 @@ def greedy_policy(network, params) -> Policy:
         for _ in range(obs.self.ndim - 2):
             fn = jax.vmap(fn)
         step = fn(obs)
+        return step.action, step.attention
+
+    return policy
+
+
+def sampled_policy(network, params) -> Policy:
+    """``greedy_policy``'s signature, the actions sampled from the policy (what training acts with)."""
+
+    def policy(obs, key):
+        fn = lambda o, k: policy_step(network.apply, params, o, k)
+        batch = obs.self.shape[:-2]
+        keys = jax.random.split(key, math.prod(batch)).reshape(*batch, *key.shape)
+        for _ in batch:
+            fn = jax.vmap(fn)
+        step = fn(obs, keys)
         return step.action, step.attention
 
     return policy

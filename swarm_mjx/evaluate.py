@@ -111,9 +111,11 @@ def play_match(env, red, blue, key, episodes: int = 50) -> tuple[int, int, int]:
     return red_w, blue_w, episodes - red_w - blue_w
 
 
-def versus_random(env, network, params, key, episodes: int = 64) -> dict[str, float]:
+def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = True) -> dict[str, float]:
     """The greedy team against a team of uniformly random actions, ``episodes`` as red and as many as blue,
-    beside two random teams: what a short run has learned when it cannot yet beat itself.
+    beside two random teams: what a short run has learned when it cannot yet beat itself. ``greedy=False``:
+    the team samples its actions from the policy, as in training (early on, the argmax of a nearly uniform
+    policy is one fixed direction, and greedy play measures that, not the policy).
 
     Returns ``win``, ``loss``, ``draw`` (rates over both colours), ``reward_per_step`` (the team's own
     side of the zero-sum reward, shaping included: 0 on average between equal teams) and, where the scene
@@ -123,7 +125,7 @@ def versus_random(env, network, params, key, episodes: int = 64) -> dict[str, fl
     """
     if env.num_teams != 2 or len(env.outcomes) != 2:
         raise ValueError(f"versus_random needs a scene of two teams with an outcome each; {env.name} is not one")
-    greedy = acting.greedy_policy(network, params)
+    learned_policy = (acting.greedy_policy if greedy else acting.sampled_policy)(network, params)
     team = jnp.asarray(env.team)
     qvel = jnp.zeros(env.mj_model.nv)
 
@@ -131,7 +133,8 @@ def versus_random(env, network, params, key, episodes: int = 64) -> dict[str, fl
         def act(obs, k):
             k_net, k_rand = jax.random.split(k)
             mine = (team == side) & learned
-            return jnp.where(mine, greedy(obs, k_net)[0], jax.random.randint(k_rand, team.shape, 0, env.num_actions))
+            chosen = learned_policy(obs, k_net)[0]
+            return jnp.where(mine, chosen, jax.random.randint(k_rand, team.shape, 0, env.num_actions))
 
         rec = acting.records(env, act, key, env.config.episode_length, episodes, auto_reset=False)
         rec = _team0(env, rec)

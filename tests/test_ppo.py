@@ -12,7 +12,7 @@ import pytest
 from conftest import full_optimisation
 
 import swarm_mjx
-from swarm_mjx import config, driver, evaluate, ppo, restore, runs
+from swarm_mjx import acting, config, driver, evaluate, ppo, restore, runs
 from swarm_mjx.nn import make_network
 
 CFG = ppo.PPOConfig(num_envs=4, num_steps=8, num_minibatches=2, update_epochs=2, total_steps=4 * 8 * 4)
@@ -143,14 +143,40 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
     cfg = config.preset("ppo", "smoke")  # soccer 2 v 2, 10-step episodes
     env, learner = restore.build(cfg)
     params = learner.init(jax.random.PRNGKey(0)).params
-    out = evaluate.versus_random(env, learner.network, params, jax.random.PRNGKey(1), episodes=4)
     diagonal = float(np.hypot(2 * env.config.half_x, 2 * env.config.half_y))
-    for prefix in ("", "random/"):
-        rates = [out[prefix + k] for k in ("win", "loss", "draw")]
-        assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
-        assert 0 < out[prefix + "ball_distance"] < diagonal and np.isfinite(out[prefix + "reward_per_step"])
+    for greedy in (True, False):
+        out = evaluate.versus_random(env, learner.network, params, jax.random.PRNGKey(1), episodes=4, greedy=greedy)
+        for prefix in ("", "random/"):
+            rates = [out[prefix + k] for k in ("win", "loss", "draw")]
+            assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
+            assert 0 < out[prefix + "ball_distance"] < diagonal and np.isfinite(out[prefix + "reward_per_step"])
     with pytest.raises(ValueError, match="two teams"):
         evaluate.versus_random(swarm_mjx.make("coverage", n_agents=3), learner.network, params, jax.random.PRNGKey(1))
+
+
+class _FixedLogits:
+    """A stand-in network: every agent's logits are its params."""
+
+    @staticmethod
+    def apply(logits, obs):
+        n = obs.self.shape[0]
+        return jnp.broadcast_to(logits, (n, logits.shape[0])), jnp.zeros(n), {"comm_graph": jnp.zeros((n, n))}
+
+
+def test_sampled_policy_draws_each_agent_of_each_env_from_the_policy():
+    env = swarm_mjx.make("coverage", n_agents=3)
+    obs = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(0), 400)).obs  # [400 envs, 3 agents, ...]
+    probs = np.array([0.1, 0.2, 0.3, 0.4, 0.0])
+    logits = jnp.log(jnp.asarray(probs) + 1e-12)
+    actions, graph = acting.sampled_policy(_FixedLogits, logits)(obs, jax.random.PRNGKey(1))
+    assert actions.shape == (400, 3) and graph.shape == (400, 3, 3)
+    freq = np.bincount(np.asarray(actions).ravel(), minlength=5) / actions.size
+    np.testing.assert_allclose(freq, probs, atol=4 * np.sqrt(0.25 / actions.size))  # 4 sigma of 1,200 draws
+    assert len({tuple(a) for a in np.asarray(actions)}) > 30  # envs and agents draw apart, not one shared draw
+    again, _ = acting.sampled_policy(_FixedLogits, logits)(obs, jax.random.PRNGKey(1))
+    np.testing.assert_array_equal(actions, again)
+    greedy, _ = acting.greedy_policy(_FixedLogits, logits)(obs, jax.random.PRNGKey(1))
+    assert (np.asarray(greedy) == 3).all()
 
 
 def test_cross_play_scores_reproduce_the_paper():

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import jax
 import tyro
@@ -59,7 +59,11 @@ class RunConfig:
     eval_episodes: int = 16
     """Greedy evaluation episodes at the end."""
     video: bool = True
-    """Write rollout.mp4 of a greedy episode at the end."""
+    """Write rollout.mp4 of an episode at the end."""
+    video_policy: Literal["greedy", "sampled"] = "greedy"
+    """What the video's agents do: the policy's argmax (as the evaluation scores it), or actions sampled from
+    it (as training acts). Early in training the argmax of a nearly uniform policy is one fixed direction for
+    every agent, which films agents running into a wall; the sampled policy shows what has been learned."""
     updates_per_call: int | None = None
     """Updates per jitted call (logging and checkpoints happen between calls); default: about 1/20 of the run."""
     devices: int | None = None
@@ -75,6 +79,8 @@ class RunConfig:
     the network does not depend on n). Its network config must be this run's; the scene's size may differ."""
 
     def validate(self) -> None:
+        if self.video_policy not in ("greedy", "sampled"):
+            raise ValueError(f"video_policy must be 'greedy' or 'sampled', got {self.video_policy!r}")
         for name in ("num_seeds", "eval_episodes", "updates_per_call", "devices", "eval_interval_episodes"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):

@@ -39,6 +39,7 @@ from swarm_mjx.learners import Learner
 RESUMABLE = (
     "learner.total_steps",
     "run.video",
+    "run.video_policy",
     "run.eval_episodes",
     "run.updates_per_call",
     "run.devices",
@@ -366,8 +367,9 @@ def finish(run_dir: Path, cfg: Config, env, network, state) -> None:
     print("eval:", {k: round(v, 4) if isinstance(v, float) else v for k, v in ev.items()}, flush=True)
     if cfg.run.video:
         try:
-            path = film(env, network, params, run_dir / "rollout.mp4", key)
-            print(f"wrote {path}", flush=True)
+            sampled = cfg.run.video_policy == "sampled"
+            path = film(env, network, params, run_dir / "rollout.mp4", key, sampled=sampled)
+            print(f"wrote {path} ({cfg.run.video_policy} actions)", flush=True)
         except RuntimeError as err:  # no GL backend: the run itself is safe; say how to fix it
             print(f"video skipped: {err}", flush=True)
     print(f"run folder: {run_dir}", flush=True)
@@ -389,9 +391,10 @@ def plot_attention(run_dir: Path, cfg: Config, env, attention, heads, final) -> 
         runs.plot_attention_heads(heads, order, bounds, run_dir / "attention_heads.png", title)
 
 
-def film(env, network, params, path: Path, key, steps: int | None = None) -> Path:
-    """A greedy episode of one env to MP4 with the learned communication graph drawn in."""
-    policy = acting.greedy_policy(network, params)
+def film(env, network, params, path: Path, key, steps: int | None = None, sampled: bool = False) -> Path:
+    """An episode of one env to MP4 with the learned communication graph drawn in: greedy actions, or
+    (``sampled``) actions drawn from the policy."""
+    policy = (acting.sampled_policy if sampled else acting.greedy_policy)(network, params)
     roll = render.rollout(env, policy, key, steps or env.config.episode_length, 1)
     qpos, mocap = render.select_env((roll.qpos, roll.mocap_pos), 0)
     attention = render.select_env(roll.attention, 0)

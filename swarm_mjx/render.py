@@ -359,13 +359,14 @@ def render_rollout(
 
 
 # ----- command line -------------------------------------------------------------------------------
-def load_policy(run_dir: Path):
-    """(env, greedy policy returning its communication graph) of a trained run folder's latest checkpoint.
+def load_policy(run_dir: Path, sampled: bool = False):
+    """(env, policy returning its communication graph) of a trained run folder's latest checkpoint: greedy,
+    or (``sampled``) drawing its actions from the policy.
 
     The run's own config builds the env, so the scene and its size come from the run, not the flags.
     """
     env, net, params, _ = restore.load_run(run_dir)
-    return env, acting.greedy_policy(net, params)
+    return env, (acting.sampled_policy if sampled else acting.greedy_policy)(net, params)
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
@@ -391,6 +392,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
     p.add_argument(
         "--checkpoint", type=Path, default=None, metavar="RUN_DIR", help="a trained run (its config sets the scene)"
     )
+    p.add_argument(
+        "--policy",
+        choices=("greedy", "sampled"),
+        default="greedy",
+        help="with --checkpoint: the policy's argmax, or actions sampled from it (as training acts)",
+    )
     args = p.parse_args(argv)
     for flag, value in (("--steps", args.steps), ("--num-envs", args.num_envs)):
         if value < 1:
@@ -398,6 +405,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
     for flag, value in (("--width", args.width), ("--height", args.height)):
         if value < 2 or value % 2:
             p.error(f"{flag} must be an even number of pixels >= 2 (H.264 needs even sizes), got {value}")
+    if args.policy != "greedy" and args.checkpoint is None:
+        p.error("--policy applies to a trained policy: pass --checkpoint RUN_DIR (the random policy samples already)")
     if not 0 <= args.env_index < args.num_envs:
         p.error(f"--env-index must lie in [0, --num-envs={args.num_envs}), got {args.env_index}")
     backend = use_gl_backend()
@@ -411,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
         p.error(str(err))
     if args.checkpoint is not None:
         try:
-            env, policy = load_policy(args.checkpoint)
+            env, policy = load_policy(args.checkpoint, sampled=args.policy == "sampled")
         except (FileNotFoundError, ValueError) as err:
             p.error(str(err))
     else:

@@ -159,6 +159,8 @@ def test_render_a_trained_checkpoint(smoke_run, tmp_path):
         "swarm_mjx.render",
         "--checkpoint",
         str(out),
+        "--policy",
+        "sampled",
         "--steps",
         "4",
         "--width",

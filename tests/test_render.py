@@ -204,6 +204,7 @@ def test_bad_frame_size_is_a_size_error_not_a_gl_one():
         (["--width", "2000"], r"--width must be an integer in \[1, 1280\]"),
         (["--steps", "0"], "--steps must be >= 1, got 0"),
         (["--num-envs", "0"], "--num-envs must be >= 1, got 0"),
+        (["--policy", "sampled"], "--policy applies to a trained policy: pass --checkpoint"),
     ],
 )
 def test_cli_checks_sizes_before_rendering(capsys, flags, message):

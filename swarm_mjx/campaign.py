@@ -17,7 +17,11 @@ the next call continues from there. The manifest is JSON::
 
 Each grid entry is merged over ``defaults``; ``n_agents`` and ``attention`` may be lists (their product is
 taken); ``set`` maps field paths of the config tree (``"learner.num_envs"``) to values. One run trains its
-``seeds`` seeds together (``vmap``), so its folder holds every seed's curve.
+``seeds`` seeds together (``vmap``), so its folder holds every seed's curve. ``"curriculum": true`` with a
+list of ``n_agents``: each size after the first starts from the parameters the run of the size before it
+finished with (``--init-from``; the network does not depend on n), named ``<scene>-<n>-<network>-cur``; the
+first size is the plain run (shared with a grid entry that asks for it too). A run whose source is not
+finished waits for it.
 """
 
 from __future__ import annotations
@@ -55,10 +59,12 @@ CALLS = "calls.jsonl"
 
 
 class Entry(NamedTuple):
-    """One run of the grid: its folder name under ``results/`` and its whole config."""
+    """One run of the grid: its folder name under ``results/``, its whole config and, in a curriculum, the
+    run whose final parameters it starts from."""
 
     name: str
     cfg: Config
+    source: str | None = None
 
 
 # ----- the manifest ---------------------------------------------------------------------------------
@@ -91,19 +97,46 @@ def _entry(spec: dict[str, Any]) -> Entry:
     return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}", cfg)
 
 
+def _curriculum(merged: dict[str, Any]) -> list[Entry]:
+    """A curriculum item's runs: per attention, the sizes in the manifest's order, each from the one before."""
+    ns = merged.get("n_agents")
+    if not isinstance(ns, list) or len(ns) < 2:
+        raise ValueError(f"manifest: a curriculum needs a list of two or more n_agents, got {ns!r}")
+    attentions = merged["attention"] if isinstance(merged.get("attention"), list) else [merged.get("attention")]
+    entries = []
+    for attention in attentions:
+        spec = {k: v for k, v in merged.items() if k != "attention"} | (
+            {} if attention is None else {"attention": attention}
+        )
+        previous = None
+        for n in ns:
+            entry = _entry({**spec, "n_agents": n})
+            if previous is not None:
+                entry = Entry(f"{entry.name}-cur", entry.cfg, previous)
+            entries.append(entry)
+            previous = entry.name
+    return entries
+
+
 def expand(manifest: dict[str, Any]) -> list[Entry]:
     """The manifest's runs, smallest first (agents, then env steps, then seeds; ties in manifest order)."""
     defaults = manifest.get("defaults", {})
-    specs = []
+    entries = []
     for item in manifest["grid"]:
         merged = {**defaults, **item, "set": {**defaults.get("set", {}), **item.get("set", {})}}
+        if merged.pop("curriculum", False):
+            entries += _curriculum(merged)
+            continue
         axes = {k: v for k, v in merged.items() if k in ("n_agents", "attention") and isinstance(v, list)}
         for values in itertools.product(*axes.values()):
-            specs.append({**merged, **dict(zip(axes, values, strict=True))})
-    entries = [_entry(s) for s in specs]
+            entries.append(_entry({**merged, **dict(zip(axes, values, strict=True))}))
+    entries = list(dict.fromkeys(entries))  # a curriculum's first size may be a grid entry's run as well
     names = [e.name for e in entries]
     if len(set(names)) != len(names):
         raise ValueError(f"manifest: runs named twice: {sorted({n for n in names if names.count(n) > 1})}")
+    unknown = sorted({e.source for e in entries if e.source is not None} - set(names))
+    if unknown:
+        raise ValueError(f"manifest: curriculum sources that are not runs of it: {unknown}")
 
     def size(e: Entry):
         return (e.cfg.env.n_agents or 0, e.cfg.learner.total_steps, e.cfg.run.num_seeds)
@@ -173,10 +206,20 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
     scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
     touched: dict[str, dict[str, Any]] = {}
     estimate = 0
+    by_name = {e.name: e for e in entries}
     try:
         for entry in entries:
             if finished(results / entry.name, entry):
                 continue
+            if entry.source is not None:
+                here = touched.get(entry.source, {}).get("finished")  # finished earlier in this call
+                source = scratch / entry.source if here else results / entry.source
+                known = by_name.get(entry.source)  # else: a run of another manifest, finished once evaluated
+                done = finished(source, known) if known else (source / "eval.json").is_file()
+                if not (here or done):
+                    print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
+                    continue
+                entry = entry._replace(cfg=_set(entry.cfg, "run.init_from", source))
             if deadline - time.monotonic() < START_MARGIN * budget:  # a run's set-up (compiling) needs time
                 break
             folder = results / entry.name
@@ -338,12 +381,13 @@ def report(results: Path, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[str, list[tuple[str, Config]]] = {}
     for name, cfg in _runs(results):
-        groups.setdefault(name.rsplit("-", 1)[0], []).append((name, cfg))
+        groups.setdefault(name.removesuffix("-cur").rsplit("-", 1)[0], []).append((name, cfg))
     written, table = [], []
     for group, members in groups.items():
         fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
         for name, cfg in members:
-            folder, label = results / name, cfg.network.label
+            folder = results / name
+            label = cfg.network.label + (" (curriculum)" if name.endswith("-cur") else "")
             ev = runs.read_rows(folder / "eval.jsonl") if (folder / "eval.jsonl").is_file() else []
             train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
             if ev:

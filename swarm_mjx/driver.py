@@ -45,8 +45,10 @@ RESUMABLE = (
     "run.devices",
     "run.eval_interval",
     "run.eval_interval_episodes",
+    "run.init_from",
 )
-"""The fields a resumed run may change: how long it trains, how it logs and what it writes at the end."""
+"""The fields a resumed run may change: how long it trains, how it logs and what it writes at the end (and
+where its first parameters came from, which a resumed run no longer reads)."""
 
 
 class Outcome(NamedTuple):

@@ -103,3 +103,28 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     assert (out / "coverage-3.png").stat().st_size > 0
     table = (out / "table.md").read_text()
     assert SHORT in table and LONG in table and "success_rate" in table
+
+
+def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
+    manifest = {
+        "defaults": {**MANIFEST["defaults"], "total_steps": 64},
+        "grid": [{"scene": "coverage", "n_agents": [2, 3], "attention": "sparse", "curriculum": True}],
+    }
+    first, second = campaign.expand(manifest)
+    assert (first.name, first.source) == ("coverage-2-sparse", None)
+    assert (second.name, second.source) == ("coverage-3-sparse-cur", "coverage-2-sparse")
+    results, work = tmp_path / "results", tmp_path / "work"
+    # Its source unfinished (and not in this call), the second size waits: nothing to bundle.
+    assert campaign.train([second], 300, results, tmp_path / "lease0") == []
+    assert "coverage-3-sparse-cur: waits for coverage-2-sparse" in capsys.readouterr().out
+
+    (bundle,) = campaign.train([first, second], 300, results, tmp_path / "lease1", work=work)
+    out = capsys.readouterr().out
+    assert f"initialised from the parameters of {work / first.name / runs.PORTABLE} (coverage, 2 agents" in out
+    campaign.unpack(bundle, results)
+    for entry in (first, second):
+        assert campaign.finished(results / entry.name, entry), entry.name
+    saved = campaign.config.read(results / second.name / "config.json")
+    assert saved.run.init_from == work / first.name and saved.env.n_agents == 3
+    with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
+        campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})

@@ -1,7 +1,8 @@
 """A trained soccer run folder's greedy team against a team of uniformly random actions, as red and as blue,
 beside the same network's untrained initialisation and two random teams (``evaluate.versus_random``):
 win, loss and draw rates, the team's shaped reward per step and its nearest agent's mean distance to the
-ball. Writes ``vs_random.json`` into the run folder.
+ball; each with the team's greedy actions and with actions sampled from its policy (as training acts). Writes
+``vs_random.json`` into the run folder.
 
     python train/ppo_mjx.py --scene soccer --out runs/cpu-soccer --no-video
     python scripts/soccer_vs_random.py runs/cpu-soccer
@@ -26,13 +27,12 @@ def main() -> None:
     _, learner = restore.build(cfg)
     untrained = jax.jit(learner.init)(jax.random.PRNGKey(cfg.run.seed)).params
     key = jax.random.PRNGKey(7)
-    out = {
-        "trained": evaluate.versus_random(env, network, params, key, args.episodes),
-        "untrained": evaluate.versus_random(env, network, untrained, key, args.episodes),
-        "episodes_per_colour": args.episodes,
-    }
-    for name in ("trained", "untrained"):
-        print(name, {k: round(v, 4) for k, v in out[name].items()})
+    out = {"episodes_per_colour": args.episodes}
+    for name, p in (("trained", params), ("untrained", untrained)):
+        out[name] = evaluate.versus_random(env, network, p, key, args.episodes)
+        out[f"{name}_sampled"] = evaluate.versus_random(env, network, p, key, args.episodes, greedy=False)
+        for kind in (name, f"{name}_sampled"):
+            print(kind, {k: round(v, 4) for k, v in out[kind].items()})
     runs.write_json(args.run / "vs_random.json", out)
     print(f"wrote {args.run / 'vs_random.json'}")
 

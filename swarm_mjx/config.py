@@ -133,8 +133,9 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
-            # About 4 minutes on two free CPU cores (docs/RESULTS.md): 4 agents (soccer 2 v 2), 50-step
-            # episodes, ~100k env steps at the sparse GNN's ~600 env steps/s there, two epochs of two minibatches.
+            # 3 min 19 s on two free CPU cores, video included (docs/RESULTS.md, 2026-12-18): 4 agents (soccer
+            # 2 v 2), 50-step episodes, ~100k env steps at the sparse GNN's ~1,000 env steps/s there, two epochs
+            # of two minibatches.
             env=EnvSpec(n_agents=4, episode_length=50),
             network=GNNConfig(hidden=64),
             learner=PPOConfig(
@@ -145,7 +146,8 @@ PRESETS: dict[str, dict[str, Config]] = {
                 num_minibatches=2,
                 learning_rate=1e-3,
             ),
-            run=RunConfig(eval_episodes=32),
+            # Sampled actions: this early, the greedy argmax is one fixed direction (agents pinned to a wall).
+            run=RunConfig(eval_episodes=32, video_policy="sampled"),
         ),
         "paper": Config(
             "ppo",

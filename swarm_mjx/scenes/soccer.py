@@ -39,8 +39,10 @@ class SoccerConfig(EnvConfig):
     goal_weight: float = 1.0
     ball_progress_weight: float = 0.5
     """Shaping: weight of the ball's progress (m) toward the opponent's goal."""
-    approach_weight: float = 0.1
-    """Shaping: weight of the nearest teammate's approach (m) to the ball, minus the opponent's."""
+    approach_weight: float = 1.0
+    """Shaping: weight of the nearest teammate's approach (m) to the ball, minus the opponent's. Potential-based,
+    so an episode's sum is the change in that distance (at most the pitch's diagonal). 0.1 until 2026-12-18:
+    too weak for a 2 v 2 on the CPU to learn to go for the ball in 98k env steps (docs/RESULTS.md)."""
     entity_types: bool = True
     """Append each entity's type as a one-hot (ball, own goal, opponent goal) to its relative position:
     entities [N, 3, 5]. The entity encoder is shared and the attention is order-blind, so without it

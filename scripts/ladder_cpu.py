@@ -58,9 +58,13 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
     score = evaluate.make_periodic(env, learner.network, 30)  # over a leading seeds axis
     add_seed_axis = jax.jit(lambda tree: jax.tree.map(lambda x: x[None], tree))
     curve, t0 = [], time.perf_counter()
+    keys = jax.random.PRNGKey(1000 + seed)[None]
+    zero_shot = None
+    if init_params is not None:  # the parameters as they come, before any training at this size
+        zero_shot = {k: float(v[0]) for k, v in score(add_seed_axis(state.params), keys).items()}
+        print(f"  {scene}-{n} from {init_n}, before training here: {zero_shot}", flush=True)
     for call in range(learner.num_updates // per_call):
         state, metrics = update(state)
-        keys = jax.random.PRNGKey(1000 + seed)[None]
         scores = {k: float(v[0]) for k, v in score(add_seed_axis(state.params), keys).items()}
         row = {
             "env_steps": (call + 1) * per_call * learner.steps_per_update,
@@ -77,6 +81,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "scene": scene,
         "n_agents": n,
         "init_from_n": init_n,
+        "zero_shot": zero_shot,
         "attention": attention,
         "seed": seed,
         "learning_rate": lr,

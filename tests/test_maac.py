@@ -13,6 +13,7 @@ import numpy as np
 import optax
 import pytest
 from conftest import full_optimisation, subprocess_env
+from test_ppo import _random_episodes
 
 import swarm_mjx
 from swarm_mjx import evaluate, restore
@@ -177,14 +178,6 @@ def test_buffer_circular_insert_and_uniform_sample():
         maac.buffer_add(buf, _items(0, 6))
 
 
-def _random_rps(env, key, episodes):
-    rand = evaluate._episodes(
-        env, lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32), key, episodes
-    )
-    alive = rand["alive"]
-    return float((rand["reward"] * alive).sum() / alive.sum())
-
-
 @full_optimisation
 def test_learning_floor_coverage_3():
     """A short fixed-seed run's greedy policy beats the random policy's reward per step by a clear margin."""
@@ -209,7 +202,7 @@ def test_learning_floor_coverage_3():
     assert all(np.isfinite(x).all() for x in jax.tree.leaves(state.params))
     ev = evaluate.evaluate(env, tr.network, state.params, jax.random.PRNGKey(5), 32)
     assert np.all(np.diag(ev["attention"]) == 0)
-    random_rps = _random_rps(env, jax.random.PRNGKey(5), 32)
+    random_rps = float(evaluate._scores(env, _random_episodes(env, 32))["reward_per_step"])
     # Rewards are negative distances. Seen: -0.58 to -0.59 over seeds 0-2 against the random policy's -0.76
     # (and -0.68 for standing still, -0.56 for every agent heading to the landmarks' centroid); a 15% cut
     # demands more than standing still does.

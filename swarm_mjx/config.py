@@ -74,9 +74,10 @@ class RunConfig:
     eval_interval_episodes: int = 30
     """Greedy episodes per seed in each of those evaluations (one batched jitted rollout)."""
     init_from: Path | None = None
-    """Start from the parameters of this run folder's portable checkpoint (or of a ``.npz`` one): a new run
-    with its own optimiser, counters and episodes (a warm start: fine-tuning, or a curriculum over n, since
-    the network does not depend on n). Its network config must be this run's; the scene's size may differ."""
+    """Start from the parameters of this run folder's portable checkpoint (or of a ``.npz`` one, or of a shipped
+    policy: ``pretrained:NAME``, ``python -m swarm_mjx.pretrained`` lists them): a new run with its own optimiser,
+    counters and episodes (a warm start: fine-tuning, or a curriculum over n, since the network does not depend
+    on n). Its network config must be this run's; the scene's size may differ."""
 
     def validate(self) -> None:
         if self.video_policy not in ("greedy", "sampled"):

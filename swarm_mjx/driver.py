@@ -32,7 +32,7 @@ import jax
 import numpy as np
 import tyro
 
-from swarm_mjx import acting, config, evaluate, render, restore, runs, sharding
+from swarm_mjx import acting, config, evaluate, pretrained, render, restore, runs, sharding
 from swarm_mjx.config import Config
 from swarm_mjx.learners import Learner
 
@@ -214,7 +214,10 @@ def warm_start(cfg: Config, learner: Learner, state):
     where they were trained by another learner or network config (as far as the source records it) or do not
     fit this network's shapes."""
     source = Path(cfg.run.init_from)
-    path = source / runs.PORTABLE if source.is_dir() else source
+    if str(source).startswith(pretrained.PREFIX):
+        path = pretrained.path(str(source).removeprefix(pretrained.PREFIX))
+    else:
+        path = source / runs.PORTABLE if source.is_dir() else source
     if not path.is_file():
         raise FileNotFoundError(
             f"--init-from {source}: expected a run folder holding {runs.PORTABLE} or a portable checkpoint (.npz)"

@@ -31,7 +31,7 @@ import mujoco
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import acting, restore
+from swarm_mjx import acting, pretrained, restore
 from swarm_mjx.acting import Policy, Rollout, rollout  # the one rollout loop, under its name here as before
 
 # Debian packages that provide each headless GL backend.
@@ -393,6 +393,12 @@ def main(argv: Sequence[str] | None = None) -> Path:
         "--checkpoint", type=Path, default=None, metavar="RUN_DIR", help="a trained run (its config sets the scene)"
     )
     p.add_argument(
+        "--pretrained",
+        default=None,
+        metavar="NAME",
+        help="a policy shipped in the package (python -m swarm_mjx.pretrained lists them); --n-agents resizes it",
+    )
+    p.add_argument(
         "--policy",
         choices=("greedy", "sampled"),
         default="greedy",
@@ -405,8 +411,13 @@ def main(argv: Sequence[str] | None = None) -> Path:
     for flag, value in (("--width", args.width), ("--height", args.height)):
         if value < 2 or value % 2:
             p.error(f"{flag} must be an even number of pixels >= 2 (H.264 needs even sizes), got {value}")
-    if args.policy != "greedy" and args.checkpoint is None:
-        p.error("--policy applies to a trained policy: pass --checkpoint RUN_DIR (the random policy samples already)")
+    if args.checkpoint is not None and args.pretrained is not None:
+        p.error("--checkpoint and --pretrained both name a policy: pass one")
+    if args.policy != "greedy" and args.checkpoint is None and args.pretrained is None:
+        p.error(
+            "--policy applies to a trained policy: pass --checkpoint RUN_DIR or --pretrained NAME "
+            "(the random policy samples already)"
+        )
     if not 0 <= args.env_index < args.num_envs:
         p.error(f"--env-index must lie in [0, --num-envs={args.num_envs}), got {args.env_index}")
     backend = use_gl_backend()
@@ -418,11 +429,18 @@ def main(argv: Sequence[str] | None = None) -> Path:
         env = swarm_mjx.make(args.scene, **overrides)
     except ValueError as err:
         p.error(str(err))
+    sampled = args.policy == "sampled"
     if args.checkpoint is not None:
         try:
-            env, policy = load_policy(args.checkpoint, sampled=args.policy == "sampled")
+            env, policy = load_policy(args.checkpoint, sampled=sampled)
         except (FileNotFoundError, ValueError) as err:
             p.error(str(err))
+    elif args.pretrained is not None:
+        try:
+            env, net, params, _ = pretrained.load(args.pretrained, args.n_agents)
+        except ValueError as err:
+            p.error(f"--pretrained: {err}")
+        policy = (acting.sampled_policy if sampled else acting.greedy_policy)(net, params)
     else:
         policy = random_policy(env, graph=args.graph)
     try:

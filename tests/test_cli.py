@@ -282,3 +282,44 @@ def test_init_from_a_file_of_parameters_only_checks_their_shapes(smoke_run, tmp_
     _, other = restore.build(wider)
     with pytest.raises(ValueError, match="does not fit this run's network"):
         driver.warm_start(wider, other, driver.init_seeds(other.init)(jax.random.split(jax.random.PRNGKey(1), 1)))
+
+
+def test_shipped_policy_round_trip_films_and_starts_a_run(smoke_run, tmp_path, monkeypatch):
+    from swarm_mjx import pretrained, render
+
+    source, _ = smoke_run
+    monkeypatch.setattr(pretrained, "folder", lambda: tmp_path / "policies")  # not the package's own folder
+    file = pretrained.ship(source, "tiny", "the smoke run, for this test")
+    assert pretrained.names() == ["tiny"] and file.stat().st_size < 2**20
+    assert "tiny: soccer, 4 agents" in pretrained.describe("tiny")
+    env, network, params, cfg = pretrained.load("tiny", n_agents=6)  # another size: the network does not mind
+    assert env.n_agents == 6 and cfg.env.n_agents == 6
+    want = restore.load_run(source)[2]
+    for got, ref in zip(jax.tree.leaves(params), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(got, ref)
+    with pytest.raises(ValueError, match="no shipped policy 'nope'; shipped: tiny"):
+        pretrained.path("nope")
+
+    video = tmp_path / "tiny.mp4"
+    render.main(["--pretrained", "tiny", "--n-agents", "6", "--steps", "3", "--width", "64", "--height", "64",
+                 "--policy", "sampled", "--out", str(video)])  # fmt: skip
+    assert video.stat().st_size > 0
+
+    saved = config.read(source / "config.json")
+    cfg = dataclasses.replace(saved, run=dataclasses.replace(saved.run, init_from=Path("pretrained:tiny")))
+    _, learner = restore.build(cfg)
+    fresh = driver.init_seeds(learner.init)(jax.random.split(jax.random.PRNGKey(1), 1))
+    state, said = driver.warm_start(cfg, learner, fresh)
+    assert f"initialised from the parameters of {file} (soccer, 4 agents" in said
+    for got, ref in zip(jax.tree.leaves(state.params), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(got[0], ref)
+
+
+def test_the_shipped_policies_load_and_are_small():
+    from swarm_mjx import pretrained
+
+    for name in pretrained.names():
+        meta = pretrained.info(name)
+        assert meta["note"] and pretrained.path(name).stat().st_size <= 2 * 2**20, name
+        env, network, params, cfg = pretrained.load(name)
+        assert env.name == cfg.env.scene and all(np.isfinite(x).all() for x in jax.tree.leaves(params))

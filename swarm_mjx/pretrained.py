@@ -1,0 +1,93 @@
+"""Trained policies shipped inside the package: parameters only (``runs.ParamsOnly``, one seed), each with
+the config it was trained under and a note of where it came from (machine, env steps, what it does).
+
+    python -m swarm_mjx.render --pretrained soccer                  # film it (--n-agents: another team size)
+    python train/ppo_mjx.py --scene soccer --init-from pretrained:soccer   # fine-tune from it
+    python scripts/ship_policy.py runs/soccer-... soccer --note "..."     # add or replace one
+
+The network does not depend on n, so a policy films and fine-tunes at any size of its scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.resources
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from swarm_mjx import config, restore, runs
+
+PREFIX = "pretrained:"
+"""``--init-from pretrained:NAME`` names a shipped policy rather than a path."""
+
+
+def folder() -> Path:
+    return Path(str(importlib.resources.files("swarm_mjx") / "policies"))
+
+
+def names() -> list[str]:
+    return sorted(p.stem for p in folder().glob("*.npz"))
+
+
+def path(name: str) -> Path:
+    """The file of a shipped policy; ValueError naming the ones there are."""
+    file = folder() / f"{name}.npz"
+    if not file.is_file():
+        raise ValueError(f"no shipped policy {name!r}; shipped: {', '.join(names()) or 'none'}")
+    return file
+
+
+def info(name: str) -> dict[str, Any]:
+    """The policy's meta: ``config`` (the tree it was trained under), ``note``, ``env_steps``, ``source``."""
+    return runs.portable_meta(path(name))
+
+
+def load(name: str, n_agents: int | None = None):
+    """(env, network, params, config) of a shipped policy, its env at ``n_agents`` (default: as trained)."""
+    cfg = config.from_dict(info(name)["config"])
+    if n_agents is not None:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, n_agents=n_agents))
+    env, learner = restore.build(cfg)
+    params, _ = runs.load_params(path(name), restore.template(learner, 1).params)
+    return env, learner.network, jax.tree.map(lambda x: x[0], params), cfg
+
+
+def ship(run_dir: Path, name: str, note: str) -> Path:
+    """Write seed 0's parameters of a trained run folder as the shipped policy ``name`` (atomically)."""
+    run_dir = Path(run_dir)
+    _, _, params, cfg = restore.load_run(run_dir)
+    meta: dict[str, Any] = {"config": config.to_dict(cfg), "note": note, "source": run_dir.name}
+    if (run_dir / runs.PORTABLE).is_file():
+        meta["env_steps"] = runs.portable_meta(run_dir / runs.PORTABLE)["env_steps"]
+    if (run_dir / "eval.json").is_file():
+        meta["eval"] = runs.read_json(run_dir / "eval.json")
+    meta["config"]["run"]["out"] = None  # a path of the machine it was trained on
+    folder().mkdir(parents=True, exist_ok=True)
+    out = folder() / f"{name}.npz"
+    runs.save_portable(out, runs.ParamsOnly(jax.tree.map(lambda x: np.asarray(x)[None], params)), meta)
+    return out
+
+
+def describe(name: str) -> str:
+    """One line: the policy's scene, size, network and note."""
+    meta = info(name)
+    cfg = config.from_dict(meta["config"])
+    steps = f"{meta['env_steps']:,} env steps" if "env_steps" in meta else "env steps not recorded"
+    return (
+        f"{name}: {cfg.env.scene}, {cfg.env.n_agents or 'default'} agents, {cfg.network.label}, {steps}; {meta['note']}"
+    )
+
+
+def main() -> None:
+    """``python -m swarm_mjx.pretrained``: the shipped policies, one line each."""
+    for name in names():
+        print(describe(name))
+    if not names():
+        print(f"no shipped policies in {folder()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -22,6 +22,9 @@ assert venv in pathlib.Path(str(compose.ASSETS / "agent.xml")).parents, compose.
 for scene in swarm_mjx.SCENES:
     env = swarm_mjx.make(scene)
     print(scene, env.n_agents, env.mj_model.nbody)
+from swarm_mjx import pretrained
+assert venv in pretrained.folder().parents, pretrained.folder()
+print("policies", *pretrained.names())
 """
 
 
@@ -51,3 +54,7 @@ def test_wheel_builds_every_scene_from_another_folder(tmp_path):
 
     built = [line.split()[0] for line in out.splitlines() if line.split() and line.split()[0] in swarm_mjx.SCENES]
     assert built == list(swarm_mjx.SCENES), out
+    from swarm_mjx import pretrained
+
+    (shipped,) = [line.split()[1:] for line in out.splitlines() if line.startswith("policies")]
+    assert shipped == pretrained.names(), out  # the shipped policies are package data too

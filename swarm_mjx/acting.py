@@ -84,6 +84,11 @@ def sampled_policy(network, params) -> Policy:
     return policy
 
 
+def make_policy(network, params, sampled: bool = False) -> Policy:
+    """``greedy_policy``, or with ``sampled`` ``sampled_policy``."""
+    return (sampled_policy if sampled else greedy_policy)(network, params)
+
+
 class Rollout(NamedTuple):
     """A batched rollout as host arrays, one entry per control step t (frame t shows the state that
     action t was taken in; ``reward`` etc. are that action's outcome)."""

@@ -105,9 +105,7 @@ def _curriculum(merged: dict[str, Any]) -> list[Entry]:
     attentions = merged["attention"] if isinstance(merged.get("attention"), list) else [merged.get("attention")]
     entries = []
     for attention in attentions:
-        spec = {k: v for k, v in merged.items() if k != "attention"} | (
-            {} if attention is None else {"attention": attention}
-        )
+        spec = merged if attention is None else {**merged, "attention": attention}
         previous = None
         for n in ns:
             entry = _entry({**spec, "n_agents": n})

@@ -399,7 +399,7 @@ def plot_attention(run_dir: Path, cfg: Config, env, attention, heads, final) -> 
 def film(env, network, params, path: Path, key, steps: int | None = None, sampled: bool = False) -> Path:
     """An episode of one env to MP4 with the learned communication graph drawn in: greedy actions, or
     (``sampled``) actions drawn from the policy."""
-    policy = (acting.sampled_policy if sampled else acting.greedy_policy)(network, params)
+    policy = acting.make_policy(network, params, sampled)
     roll = render.rollout(env, policy, key, steps or env.config.episode_length, 1)
     qpos, mocap = render.select_env((roll.qpos, roll.mocap_pos), 0)
     attention = render.select_env(roll.attention, 0)

@@ -125,7 +125,7 @@ def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = 
     """
     if env.num_teams != 2 or len(env.outcomes) != 2:
         raise ValueError(f"versus_random needs a scene of two teams with an outcome each; {env.name} is not one")
-    learned_policy = (acting.greedy_policy if greedy else acting.sampled_policy)(network, params)
+    learned_policy = acting.make_policy(network, params, sampled=not greedy)
     team = jnp.asarray(env.team)
     qvel = jnp.zeros(env.mj_model.nv)
 

@@ -76,9 +76,8 @@ def describe(name: str) -> str:
     meta = info(name)
     cfg = config.from_dict(meta["config"])
     steps = f"{meta['env_steps']:,} env steps" if "env_steps" in meta else "env steps not recorded"
-    return (
-        f"{name}: {cfg.env.scene}, {cfg.env.n_agents or 'default'} agents, {cfg.network.label}, {steps}; {meta['note']}"
-    )
+    size = f"{cfg.env.n_agents or 'default'} agents"
+    return f"{name}: {cfg.env.scene}, {size}, {cfg.network.label}, {steps}; {meta['note']}"
 
 
 def main() -> None:

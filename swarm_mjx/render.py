@@ -366,7 +366,7 @@ def load_policy(run_dir: Path, sampled: bool = False):
     The run's own config builds the env, so the scene and its size come from the run, not the flags.
     """
     env, net, params, _ = restore.load_run(run_dir)
-    return env, (acting.sampled_policy if sampled else acting.greedy_policy)(net, params)
+    return env, acting.make_policy(net, params, sampled)
 
 
 def main(argv: Sequence[str] | None = None) -> Path:
@@ -440,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> Path:
             env, net, params, _ = pretrained.load(args.pretrained, args.n_agents)
         except ValueError as err:
             p.error(f"--pretrained: {err}")
-        policy = (acting.sampled_policy if sampled else acting.greedy_policy)(net, params)
+        policy = acting.make_policy(net, params, sampled)
     else:
         policy = random_policy(env, graph=args.graph)
     try:

@@ -206,11 +206,7 @@ def save_portable(path: Path, tree, meta: dict[str, Any]) -> None:
 def load_portable(path: Path, template) -> tuple[Any, dict[str, Any]]:
     """(tree shaped like ``template``, meta) from ``save_portable``'s file; ValueError naming the file and
     the first array that is missing or shaped otherwise (another run's configuration)."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            stored = {k: f[k] for k in f.files}
-    except (OSError, ValueError) as err:
-        raise ValueError(f"{path} is not a readable portable checkpoint: {err}") from err
+    stored, meta = _read_portable(path)
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     out = []
     for p, x in leaves:
@@ -226,7 +222,19 @@ def load_portable(path: Path, template) -> tuple[Any, dict[str, Any]]:
                 f"expected {np.asarray(x).dtype}{list(want)}"
             )
         out.append(got)
-    return jax.tree_util.tree_unflatten(treedef, out), json.loads(str(stored["__meta__"]))
+    return jax.tree_util.tree_unflatten(treedef, out), meta
+
+
+def _read_portable(path: Path, prefix: str = "") -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """({array name: array} of the names starting with ``prefix``, meta) of ``save_portable``'s file;
+    ValueError naming the file if it cannot be read as one."""
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            stored = {k: f[k] for k in f.files if k.startswith(prefix) and k != "__meta__"}
+            meta = json.loads(str(f["__meta__"]))
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"{path} is not a readable portable checkpoint: {err}") from err
+    return stored, meta
 
 
 class ParamsOnly(NamedTuple):
@@ -239,17 +247,12 @@ def load_params(path: Path, template) -> tuple[Any, dict[str, Any]]:
     """(parameters shaped like ``template`` [S, ...], meta) from a portable checkpoint, whole or cut to its
     parameters (``ParamsOnly``): seed i from the file's seed i where it holds S seeds, every seed from its one
     where it holds one. ValueError naming the file and the first array that does not fit."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            stored = {k: f[k] for k in f.files if k.startswith(".params")}
-            meta = json.loads(str(f["__meta__"]))
-    except (OSError, ValueError, KeyError) as err:
-        raise ValueError(f"{path} is not a readable portable checkpoint: {err}") from err
+    stored, meta = _read_portable(path, ".params")
     leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
     seeds = np.shape(leaves[0][1])[0]
-    held = {v.shape[0] for v in stored.values()}
-    if held - {1, seeds}:
-        raise ValueError(f"{path} holds the parameters of {sorted(held)[0]} seeds; this run has {seeds} (--num-seeds)")
+    other = sorted({v.shape[0] for v in stored.values()} - {1, seeds})
+    if other:
+        raise ValueError(f"{path} holds the parameters of {other[0]} seeds; this run has {seeds} (--num-seeds)")
     out = []
     for p, x in leaves:
         name, want = ".params" + jax.tree_util.keystr(p), np.shape(x)

@@ -48,7 +48,9 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         num_minibatches=args.minibatches,
         learning_rate=lr,
     )
-    network_cfg = dataclasses.replace(base.network, attention=attention, hidden=args.hidden)
+    network_cfg = dataclasses.replace(
+        base.network, attention=attention, hidden=args.hidden, sparse_pool=args.sparse_pool
+    )
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
     state = jax.jit(learner.init)(jax.random.PRNGKey(seed))
@@ -82,7 +84,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "n_agents": n,
         "init_from_n": init_n,
         "zero_shot": zero_shot,
-        "attention": attention,
+        "attention": network_cfg.label,
         "seed": seed,
         "learning_rate": lr,
         "episode_length": episode_length,
@@ -106,6 +108,7 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--minibatches", type=int, default=4)
     p.add_argument("--hidden", type=int, default=64)
+    p.add_argument("--sparse-pool", choices=("sum", "mean"), default="sum", help="sparse: the paper's sum or a mean")
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")
     p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")

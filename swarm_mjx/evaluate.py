@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Any
 
@@ -121,15 +122,32 @@ def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = 
     side of the zero-sum reward, shaping included: 0 on average between equal teams) and, where the scene
     has a ball, ``ball_distance``: the team's nearest agent's mean distance to it (m) over the steps played;
     each also as ``random/<name>`` for a random team against a random team. The four games (greedy as red,
-    as blue; random as red, as blue) are one jitted program: the team and the policy are data, not closures.
+    as blue; random as red, as blue) are one jitted program: the team, the policy and its parameters are
+    data, not closures, so calls with new parameters reuse the compiled program.
     """
     if env.num_teams != 2 or len(env.outcomes) != 2:
         raise ValueError(f"versus_random needs a scene of two teams with an outcome each; {env.name} is not one")
-    learned_policy = acting.make_policy(network, params, sampled=not greedy)
+    sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
+    program = _versus_random_program(env, network, episodes, greedy)
+    res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4)))
+    out: dict[str, float] = {}
+    for prefix, games in (("", slice(0, 2)), ("random/", slice(2, 4))):
+        for name, values in res.items():
+            out[prefix + name] = float(np.mean(values[games]))
+        out[prefix + "draw"] = 1.0 - out[prefix + "win"] - out[prefix + "loss"]
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _versus_random_program(env, network, episodes: int, greedy: bool):
+    """``versus_random``'s four games as one jitted function of ``(params, sides, learned, keys)``: built once
+    per (env, network, episodes, policy kind), so a script scoring many checkpoints compiles it once."""
     team = jnp.asarray(env.team)
     qvel = jnp.zeros(env.mj_model.nv)
 
-    def game(side, learned, key):
+    def game(params, side, learned, key):
+        learned_policy = acting.make_policy(network, params, sampled=not greedy)
+
         def act(obs, k):
             k_net, k_rand = jax.random.split(k)
             mine = (team == side) & learned
@@ -153,14 +171,7 @@ def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = 
             out["ball_distance"] = (nearest * alive).sum() / alive.sum()
         return out
 
-    sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
-    res = jax.device_get(jax.jit(jax.vmap(game))(sides, learned, jax.random.split(key, 4)))
-    out: dict[str, float] = {}
-    for prefix, games in (("", slice(0, 2)), ("random/", slice(2, 4))):
-        for name, values in res.items():
-            out[prefix + name] = float(np.mean(values[games]))
-        out[prefix + "draw"] = 1.0 - out[prefix + "win"] - out[prefix + "loss"]
-    return out
+    return jax.jit(jax.vmap(game, in_axes=(None, 0, 0, 0)))
 
 
 def cross_play(env, teams: dict[str, tuple], key, episodes: int = 50) -> dict[str, Any]:

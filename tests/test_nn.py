@@ -203,6 +203,23 @@ def test_adaptive_normaliser_preserves_order(strict: bool) -> None:
         np.testing.assert_allclose(y.sum(-1), 1.0, atol=1e-5)
 
 
+def test_adaptive_normaliser_mean_pool_does_not_grow_with_the_row() -> None:
+    """pool="mean": a row and the same row with every entry repeated 3 times get the same scores (the pooled
+    term is a mean); the paper's sum pool changes them. Unknown pools are a ValueError naming the valid ones."""
+    x = jnp.asarray(normal(12, 8, 5, scale=2.0))
+    tiled = jnp.tile(x, (1, 3))
+    for pool, same in (("mean", True), ("sum", False)):
+        module = AdaptiveSparsemax(pool=pool)
+        params = randomise(jax.jit(module.init)(jax.random.key(13), x), 14)
+        scores = module.apply(params, x, method=AdaptiveSparsemax.scores)
+        repeated = module.apply(params, tiled, method=AdaptiveSparsemax.scores)[:, :5]
+        assert bool(jnp.allclose(scores, repeated, rtol=1e-5, atol=1e-6)) is same, pool
+    with pytest.raises(ValueError, match="sparse_pool 'max'; valid: sum, mean"):
+        AdaptiveSparsemax(pool="max").init(jax.random.key(0), x)
+    with pytest.raises(ValueError, match="sparse_pool"):
+        make_network("dense", sparse_pool="max")
+
+
 def test_adaptive_normaliser_gamma_limits() -> None:
     module = AdaptiveSparsemax()
     x = jnp.asarray(np.random.default_rng(10).permutation(np.linspace(-2.0, 2.0, 9)), jnp.float32)

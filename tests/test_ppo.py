@@ -150,6 +150,13 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
             rates = [out[prefix + k] for k in ("win", "loss", "draw")]
             assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
             assert 0 < out[prefix + "ball_distance"] < diagonal and np.isfinite(out[prefix + "reward_per_step"])
+    # Other parameters: the same compiled program (params are data), the random teams' games unchanged.
+    other = learner.init(jax.random.PRNGKey(5)).params
+    again = evaluate.versus_random(env, learner.network, other, jax.random.PRNGKey(1), episodes=4, greedy=False)
+    assert evaluate._versus_random_program(env, learner.network, 4, False)._cache_size() == 1
+    assert {k: v for k, v in again.items() if k.startswith("random/")} == {
+        k: v for k, v in out.items() if k.startswith("random/")
+    }
     with pytest.raises(ValueError, match="two teams"):
         evaluate.versus_random(swarm_mjx.make("coverage", n_agents=3), learner.network, params, jax.random.PRNGKey(1))
 

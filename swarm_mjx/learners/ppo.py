@@ -25,9 +25,15 @@ class GNNConfig:
     """Dtype of the network's activations; parameters, optimizer state, attention normalisers, log-probs
     and losses stay float32 (``SwarmGNN.dtype``)."""
 
+    sparse_pool: Literal["sum", "mean"] = "sum"
+    """For ``--attention sparse``: pool the adaptive normaliser's phi_2 over a row by its sum (the paper) or
+    its mean (a variant, named "sparse-mean", whose scale does not grow with n; for curricula over n)."""
+
     @property
     def label(self) -> str:
         """The run's name for this network (run folders, plots, cross-play)."""
+        if self.attention == "sparse" and self.sparse_pool != "sum":
+            return f"sparse-{self.sparse_pool}"
         return self.attention
 
     def validate(self) -> None:
@@ -38,7 +44,12 @@ class GNNConfig:
         self.validate()
         dtype = None if self.activations == "float32" else jnp.dtype(self.activations)
         return make_network(
-            self.attention, env.num_actions, multi_relational=env.num_teams > 1, hidden=self.hidden, dtype=dtype
+            self.attention,
+            env.num_actions,
+            multi_relational=env.num_teams > 1,
+            hidden=self.hidden,
+            sparse_pool=self.sparse_pool,
+            dtype=dtype,
         )
 
 

@@ -2,11 +2,13 @@
 
 from swarm_mjx.nn.attention import (
     ATTENTIONS,
+    POOLS,
     AdaptiveSparsemax,
     MultiHeadAttention,
     RelationalAttention,
     ScalarMLP,
     check_attention,
+    check_pool,
     relation_masks,
 )
 from swarm_mjx.nn.gnn import MLP, SwarmGNN, attention_sparsity, make_network
@@ -15,6 +17,7 @@ from swarm_mjx.nn.sparsemax import masked_softmax, sparsemax
 __all__ = [
     "ATTENTIONS",
     "MLP",
+    "POOLS",
     "AdaptiveSparsemax",
     "MultiHeadAttention",
     "RelationalAttention",
@@ -22,6 +25,7 @@ __all__ = [
     "SwarmGNN",
     "attention_sparsity",
     "check_attention",
+    "check_pool",
     "make_network",
     "masked_softmax",
     "relation_masks",

@@ -29,10 +29,12 @@ __all__ = [
     "RelationalAttention",
     "ScalarMLP",
     "check_attention",
+    "check_pool",
     "relation_masks",
 ]
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
+POOLS: tuple[str, ...] = ("sum", "mean")
 
 
 def check_attention(attention: str) -> str:
@@ -40,6 +42,13 @@ def check_attention(attention: str) -> str:
     if attention not in ATTENTIONS:
         raise ValueError(f"unknown attention {attention!r}; valid: {', '.join(ATTENTIONS)}")
     return attention
+
+
+def check_pool(pool: str) -> str:
+    """Return ``pool`` if it names a pooling of the adaptive normaliser, else a ValueError listing them."""
+    if pool not in POOLS:
+        raise ValueError(f"unknown sparse_pool {pool!r}; valid: {', '.join(POOLS)}")
+    return pool
 
 
 def _softplus_inverse(y: float) -> float:
@@ -92,16 +101,24 @@ class AdaptiveSparsemax(nn.Module):
     first input column and output layer need it, the rest is a harmless extra restriction); with
     ``strict=True`` both also carry a positive linear skip so that ``G`` is strictly order-preserving in
     ``x_i``. ``gamma = softplus(gamma_raw) > 0``, initialised to ``gamma_init``.
+
+    ``pool="mean"`` is a variant, not the paper's: ``psi``'s second input is the mean of ``phi_2`` over the
+    allowed entries instead of their sum, so its scale does not grow with the row's length (the number of
+    agents or landmarks): for carrying a network trained at one n to another. Order preservation holds
+    either way (the pooled term is the same for every entry of a row).
     """
 
     hidden: Sequence[int] = (16, 16, 64)
     gamma_init: float = 1.0
     strict: bool = True
+    pool: str = "sum"
+    """How ``phi_2`` is pooled over a row: "sum" (the paper) or "mean" (the variant above)."""
     remat: bool = True
     """Recompute the MLPs' hidden layers in the backward pass instead of storing them: R*H*N^2*64
     activations per hop that would otherwise go to memory and back. Same values and gradients."""
 
     def setup(self) -> None:
+        check_pool(self.pool)
         h1, h2, h_psi = self.hidden
         mlp = nn.remat(ScalarMLP) if self.remat else ScalarMLP
         self.phi1 = mlp(h1, positive=True, skip=self.strict)
@@ -125,6 +142,9 @@ class AdaptiveSparsemax(nn.Module):
         x = jnp.where(mask, x, 0)
         own = self.phi1(x[..., None])
         pooled = jnp.sum(jnp.where(mask, self.phi2(x[..., None]), 0), axis=-1, keepdims=True)
+        if self.pool == "mean":
+            count = jnp.sum(mask, axis=-1, keepdims=True)
+            pooled = pooled / jnp.maximum(count, 1).astype(pooled.dtype)
         g = self.psi(jnp.stack([own, jnp.broadcast_to(pooled, own.shape)], axis=-1))
         return self.gamma() * g
 
@@ -156,6 +176,8 @@ class MultiHeadAttention(nn.Module):
     dtype: Any = None
     remat: bool = True
     """For ``attention="sparse"``: recompute the normaliser's hidden layers in the backward pass."""
+    sparse_pool: str = "sum"
+    """For ``attention="sparse"``: ``AdaptiveSparsemax.pool``."""
 
     @nn.compact
     def __call__(
@@ -211,7 +233,7 @@ class MultiHeadAttention(nn.Module):
             return masked_softmax(logits, mask)
         if self.attention == "sparsemax":
             return sparsemax(logits, mask)
-        return AdaptiveSparsemax(remat=self.remat, name="normaliser")(logits, mask)
+        return AdaptiveSparsemax(pool=self.sparse_pool, remat=self.remat, name="normaliser")(logits, mask)
 
 
 class _Kernel(nn.Module):
@@ -252,6 +274,7 @@ class RelationalAttention(nn.Module):
     num_heads: int = 4
     dtype: Any = None
     remat: bool = True
+    sparse_pool: str = "sum"
 
     @nn.compact
     def __call__(self, h: jax.Array, adjacency: jax.Array, team: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -261,7 +284,13 @@ class RelationalAttention(nn.Module):
         outs, weights = [], []
         for r in range(self.num_relations):
             att = MultiHeadAttention(
-                self.attention, self.qkv_dim, self.num_heads, dtype=self.dtype, remat=self.remat, name=f"relation_{r}"
+                self.attention,
+                self.qkv_dim,
+                self.num_heads,
+                dtype=self.dtype,
+                remat=self.remat,
+                sparse_pool=self.sparse_pool,
+                name=f"relation_{r}",
             )
             out, w = att(h, h, masks[r])
             outs.append(out)

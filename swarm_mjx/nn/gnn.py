@@ -25,6 +25,7 @@ from swarm_mjx.nn.attention import (
     MultiHeadAttention,
     RelationalAttention,
     check_attention,
+    check_pool,
     relation_masks,
 )
 
@@ -72,6 +73,8 @@ class SwarmGNN(nn.Module):
         entity encodings to keys and values (``MultiHeadAttention.fold``): the same function, about a
         third of the forward FLOPs at coverage-30.
       remat: recompute the adaptive normaliser's hidden layers in the backward pass (same gradients).
+      sparse_pool: the adaptive normaliser's pooling, "sum" (the paper) or "mean" (a variant for carrying
+        a network across n; ``AdaptiveSparsemax.pool``). Only ``attention="sparse"`` reads it.
       dtype: activations' dtype, e.g. ``jnp.bfloat16`` (parameters stay float32; attention logits, the
         normalisers, the policy logits and values are float32). None: float32 throughout.
     """
@@ -85,6 +88,7 @@ class SwarmGNN(nn.Module):
     num_hops: int = 2
     fold_entity_attention: bool = True
     remat: bool = True
+    sparse_pool: str = "sum"
     dtype: Any = None
 
     @property
@@ -112,6 +116,7 @@ class SwarmGNN(nn.Module):
             ``entity_mask`` bool ``[N, 1, M]``: the allowed entities, broadcastable likewise.
         """
         check_attention(self.attention)
+        check_pool(self.sparse_pool)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
         adjacency = jnp.asarray(obs.adjacency, bool)
@@ -131,6 +136,7 @@ class SwarmGNN(nn.Module):
             fold=self.fold_entity_attention,
             dtype=dt,
             remat=self.remat,
+            sparse_pool=self.sparse_pool,
             name="entity_attention",
         )
         e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
@@ -144,6 +150,7 @@ class SwarmGNN(nn.Module):
             self.num_heads,
             dtype=dt,
             remat=self.remat,
+            sparse_pool=self.sparse_pool,
             name="message_attention",
         )
         update = MLP(width, dtype=dt, name="f_mp2")
@@ -190,6 +197,7 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
       ValueError: unknown ``attention`` (the message lists the valid ones) or unknown keyword.
     """
     check_attention(attention)
+    check_pool(kw.get("sparse_pool", "sum"))
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}
     unknown = set(kw) - fields
     if unknown:

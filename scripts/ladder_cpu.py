@@ -23,16 +23,55 @@ import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import swarm_mjx
 from swarm_mjx import config, evaluate
 from swarm_mjx.learners import LEARNERS
+from swarm_mjx.nn import attention_sparsity
 
 
 def steps_to(curve: list[dict], level: float) -> int | None:
     """The first evaluated env-step count whose greedy success rate reached ``level`` (None: never)."""
     return next((row["env_steps"] for row in curve if row["success_rate"] >= level), None)
+
+
+def _onehot_rows(weights, mask):
+    """The fraction of rows with an allowed entry whose weights have exactly one nonzero."""
+    mask = jnp.broadcast_to(mask, weights.shape)
+    has_any = mask.any(-1)
+    onehot = (weights > 0).sum(-1) == 1
+    return (onehot & has_any).sum() / jnp.maximum(has_any.sum(), 1)
+
+
+def make_diagnose(env, network, num_envs: int = 64):
+    """``diagnose(params, key) -> dict``: the attention as the network has it at ``num_envs`` fresh episodes'
+    first step: the fraction of exact zeros among allowed entries (entity and agent attention), the mean
+    largest entity weight, the fraction of one-hot rows (where sparsemax passes no gradient to the logits),
+    and every adaptive normaliser's scale gamma (``--diagnose``)."""
+
+    def one(params, key):
+        _, _, aux = network.apply(params, env.reset(key).obs)
+        return aux
+
+    def diagnose(params, key):
+        aux = jax.vmap(one, in_axes=(None, 0))(params, jax.random.split(key, num_envs))
+        out = {
+            "entity_zeros": attention_sparsity(aux["entity_attention"], aux["entity_mask"]),
+            "agent_zeros": attention_sparsity(aux["agent_attention"], aux["agent_mask"]),
+            "entity_max": aux["entity_attention"].max(-1).mean(),
+            # A row with one nonzero weight: sparsemax's Jacobian there is 0, so no gradient reaches its logits.
+            "entity_onehot": ((aux["entity_attention"] > 0).sum(-1) == 1).mean(),
+            "agent_onehot": _onehot_rows(aux["agent_attention"], aux["agent_mask"]),
+        }
+        for path, leaf in jax.tree_util.tree_leaves_with_path(params):
+            if "gamma_raw" in jax.tree_util.keystr(path):
+                name = ".".join(str(k.key) for k in path[1:-2])  # the attention module that owns it
+                out[f"gamma/{name}"] = jax.nn.softplus(leaf)
+        return out
+
+    return jax.jit(diagnose)
 
 
 def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, init_n=None) -> tuple[dict, object]:
@@ -59,6 +98,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
     update = jax.jit(learner.make_update(per_call))
     score = evaluate.make_periodic(env, learner.network, 30)  # over a leading seeds axis
     add_seed_axis = jax.jit(lambda tree: jax.tree.map(lambda x: x[None], tree))
+    diagnose = make_diagnose(env, learner.network) if args.diagnose else None
     curve, t0 = [], time.perf_counter()
     keys = jax.random.PRNGKey(1000 + seed)[None]
     zero_shot = None
@@ -75,6 +115,8 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
             "reward_per_step": scores["reward_per_step"],
             "train_success": float(np.mean(jax.device_get(metrics["episode/success"]))),
         }
+        if diagnose is not None:
+            row.update({k: round(float(v), 4) for k, v in diagnose(state.params, keys[0]).items()})
         curve.append(row)
         print(f"  {scene}-{n} {attention} lr={lr:g} seed={seed}: {row}", flush=True)
         if row["success_rate"] >= args.stop_at:
@@ -112,6 +154,7 @@ def main() -> None:
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")
     p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")
+    p.add_argument("--diagnose", action="store_true", help="record attention sparsity and gamma at every evaluation")
     p.add_argument("--curriculum", action="store_true", help="each n starts from the previous n's parameters")
     p.add_argument("--out", type=Path, default=Path("runs/ladder_cpu.json"))
     args = p.parse_args()

@@ -44,7 +44,8 @@ def write_json(path: Path, obj) -> None:
     tmp.replace(path)  # atomic: a kill leaves the old file or the new one
 
 
-def read_json(path: Path) -> dict:
+def read_json(path: str | Path) -> dict:
+    path = Path(path)
     try:
         return json.loads(path.read_text())
     except FileNotFoundError:

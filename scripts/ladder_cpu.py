@@ -88,7 +88,11 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         learning_rate=lr,
     )
     network_cfg = dataclasses.replace(
-        base.network, attention=attention, hidden=args.hidden, sparse_pool=args.sparse_pool
+        base.network,
+        attention=attention,
+        hidden=args.hidden,
+        sparse_pool=args.sparse_pool,
+        entity_attention=args.entity_attention,
     )
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
@@ -150,6 +154,7 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--minibatches", type=int, default=4)
     p.add_argument("--hidden", type=int, default=64)
+    p.add_argument("--entity-attention", choices=("same", "sparse", "dense", "sparsemax"), default="same")
     p.add_argument("--sparse-pool", choices=("sum", "mean"), default="sum", help="sparse: the paper's sum or a mean")
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")

@@ -368,6 +368,22 @@ def test_make_network_rejects_unknown_options() -> None:
         make_network("sparse", hiden=64)
 
 
+def test_entity_attention_can_have_its_own_normaliser() -> None:
+    """entity_attention="dense": the agent-to-entity weights are a softmax (no exact zeros, no adaptive
+    normaliser's parameters there) while the communication graph keeps the sparse one."""
+    obs = random_obs(25, N_AGENTS, N_ENTITIES)
+    net = make_network("sparse", hidden=32, qkv_dim=32, entity_attention="dense")
+    params = net.init(jax.random.key(26), obs)
+    assert "normaliser" not in params["params"]["entity_attention"]
+    assert "normaliser" in params["params"]["message_attention"]["relation_0"]
+    apply = jax.jit(net.apply)
+    assert bool(jnp.all(apply(params, obs)[2]["entity_attention"] > 0))
+    aux = apply(randomise(params, 27, scale=3.0), obs)[2]  # sharp logits: the sparse graph has exact zeros
+    assert attention_sparsity(aux["agent_attention"], aux["agent_mask"]) > 0
+    with pytest.raises(ValueError, match="unknown attention 'soft'"):
+        make_network("sparse", entity_attention="soft")
+
+
 def test_attention_sparsity_counts_exact_zeros() -> None:
     weights = jnp.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
     mask = jnp.array([[True, True, True], [True, True, False]])

@@ -29,12 +29,20 @@ class GNNConfig:
     """For ``--attention sparse``: pool the adaptive normaliser's phi_2 over a row by its sum (the paper) or
     its mean (a variant, named "sparse-mean", whose scale does not grow with n; for curricula over n)."""
 
+    entity_attention: Literal["same", "sparse", "dense", "sparsemax"] = "same"
+    """The agent-to-entity attention's normaliser: "same" as ``--attention`` (the default), or one for every
+    network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
+    communication graph, which is where the paper puts its sparse attention)."""
+
     @property
     def label(self) -> str:
         """The run's name for this network (run folders, plots, cross-play)."""
+        label = self.attention
         if self.attention == "sparse" and self.sparse_pool != "sum":
-            return f"sparse-{self.sparse_pool}"
-        return self.attention
+            label = f"sparse-{self.sparse_pool}"
+        if self.entity_attention not in ("same", self.attention):
+            label += f"-entity-{self.entity_attention}"
+        return label
 
     def validate(self) -> None:
         check_positive(self, ("hidden",))
@@ -49,6 +57,7 @@ class GNNConfig:
             multi_relational=env.num_teams > 1,
             hidden=self.hidden,
             sparse_pool=self.sparse_pool,
+            entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
         )
 

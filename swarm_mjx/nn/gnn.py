@@ -73,6 +73,9 @@ class SwarmGNN(nn.Module):
         entity encodings to keys and values (``MultiHeadAttention.fold``): the same function, about a
         third of the forward FLOPs at coverage-30.
       remat: recompute the adaptive normaliser's hidden layers in the backward pass (same gradients).
+      entity_attention: the agent-to-entity attention's normaliser; None: the same as ``attention`` (the
+        paper names sparse attention for the communication graph only; "dense" makes the three networks
+        differ in the graph alone).
       sparse_pool: the adaptive normaliser's pooling, "sum" (the paper) or "mean" (a variant for carrying
         a network across n; ``AdaptiveSparsemax.pool``). Only ``attention="sparse"`` reads it.
       dtype: activations' dtype, e.g. ``jnp.bfloat16`` (parameters stay float32; attention logits, the
@@ -88,6 +91,7 @@ class SwarmGNN(nn.Module):
     num_hops: int = 2
     fold_entity_attention: bool = True
     remat: bool = True
+    entity_attention: str | None = None
     sparse_pool: str = "sum"
     dtype: Any = None
 
@@ -117,6 +121,7 @@ class SwarmGNN(nn.Module):
         """
         check_attention(self.attention)
         check_pool(self.sparse_pool)
+        entity_normaliser = check_attention(self.entity_attention or self.attention)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
         adjacency = jnp.asarray(obs.adjacency, bool)
@@ -130,7 +135,7 @@ class SwarmGNN(nn.Module):
         u = MLP(width, dtype=dt, name="agent_encoder")(x_self)  # [N, D]
         ent = MLP(width, dtype=dt, name="entity_encoder")(entities)  # [N, M, D]
         ent_att = MultiHeadAttention(
-            self.attention,
+            entity_normaliser,
             self.qkv_dim,
             self.num_heads,
             fold=self.fold_entity_attention,
@@ -198,6 +203,8 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
     """
     check_attention(attention)
     check_pool(kw.get("sparse_pool", "sum"))
+    if kw.get("entity_attention") is not None:
+        check_attention(kw["entity_attention"])
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}
     unknown = set(kw) - fields
     if unknown:

@@ -222,7 +222,7 @@ def warm_start(cfg: Config, learner: Learner, state):
         raise FileNotFoundError(
             f"--init-from {source}: expected a run folder holding {runs.PORTABLE} or a portable checkpoint (.npz)"
         )
-    params, meta = runs.load_params(path, state.params)
+    meta = runs.read_meta(path)  # the config check first: a differing flag is named, not a missing array
     recorded = path.parent / "config.json"
     saved = meta.get("config") or (runs.read_json(recorded) if recorded.is_file() else None)
     if saved is not None:
@@ -233,6 +233,7 @@ def warm_start(cfg: Config, learner: Learner, state):
         if changed:
             named = ", ".join(f"{config.flag(p)} {_value(src, p)!r} (this run: {_value(cfg, p)!r})" for p in changed)
             raise ValueError(f"--init-from {source} was trained with {named}; pass the same network flags")
+    params, meta = runs.load_params(path, state.params)
     state = jax.vmap(learner.warm_start)(state, params)
     where = f"{src.env.scene}, {src.env.n_agents or 'default'} agents, " if saved is not None else ""
     return state, (

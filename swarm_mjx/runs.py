@@ -238,6 +238,11 @@ def _read_portable(path: Path, prefix: str = "") -> tuple[dict[str, np.ndarray],
     return stored, meta
 
 
+def read_meta(path: Path) -> dict[str, Any]:
+    """The meta of ``save_portable``'s file alone (no arrays read); ValueError naming the file if it is not one."""
+    return _read_portable(path, prefix="__meta__")[1]  # no array name starts with it
+
+
 class ParamsOnly(NamedTuple):
     """A portable checkpoint cut to its parameters (a shipped policy): the same array names as a run's."""
 

@@ -260,6 +260,9 @@ def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_pa
     wider = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=2 * cfg.network.hidden))
     with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
         driver.warm_start(wider, learner, fresh)
+    _, wide = restore.build(wider)  # shapes that do not fit either: the flag is named, not an array
+    with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
+        driver.warm_start(wider, wide, driver.init_seeds(wide.init)(jax.random.split(jax.random.PRNGKey(1), 2)))
     empty = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=tmp_path))
     with pytest.raises(FileNotFoundError, match="expected a run folder holding portable.npz"):
         driver.warm_start(empty, learner, fresh)

@@ -62,7 +62,7 @@ def make_diagnose(env, network, num_envs: int = 64):
             "agent_zeros": attention_sparsity(aux["agent_attention"], aux["agent_mask"]),
             "entity_max": aux["entity_attention"].max(-1).mean(),
             # A row with one nonzero weight: sparsemax's Jacobian there is 0, so no gradient reaches its logits.
-            "entity_onehot": ((aux["entity_attention"] > 0).sum(-1) == 1).mean(),
+            "entity_onehot": _onehot_rows(aux["entity_attention"], aux["entity_mask"]),
             "agent_onehot": _onehot_rows(aux["agent_attention"], aux["agent_mask"]),
         }
         for path, leaf in jax.tree_util.tree_leaves_with_path(params):

@@ -233,7 +233,7 @@ def warm_start(cfg: Config, learner: Learner, state):
         if changed:
             named = ", ".join(f"{config.flag(p)} {_value(src, p)!r} (this run: {_value(cfg, p)!r})" for p in changed)
             raise ValueError(f"--init-from {source} was trained with {named}; pass the same network flags")
-    params, meta = runs.load_params(path, state.params)
+    params, _ = runs.load_params(path, state.params)
     state = jax.vmap(learner.warm_start)(state, params)
     where = f"{src.env.scene}, {src.env.n_agents or 'default'} agents, " if saved is not None else ""
     return state, (

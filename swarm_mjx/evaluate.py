@@ -13,23 +13,15 @@ import numpy as np
 from swarm_mjx import acting
 
 
-def _episodes(env, act, key, num_episodes: int) -> dict[str, Any]:
-    """Run ``num_episodes`` envs, one episode each (no auto-reset), with ``act(obs, key) -> actions``.
-
-    Returns per-step records [T, E] of reward mean over team 0's agents (soccer's rewards are zero-sum),
-    alive mask and metrics, the attention where ``act`` returns one, and ``qpos``, ``mocap_pos`` [T, E, ...].
-    """
-    roll = acting.rollout(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
-    return _team0(env, roll._asdict())
-
-
 def _team0(env, roll: dict) -> dict[str, Any]:
+    """``acting.records``' per-step records [T, E, ...] with the reward reduced to team 0's mean (soccer's
+    rewards are zero-sum): reward, alive mask, metrics, the attention where the policy returns one, qpos, mocap_pos."""
     keep = ("alive", "metrics", "attention", "qpos", "mocap_pos")
     return {"reward": roll["reward"][..., env.first_team].mean(-1), **{k: roll[k] for k in keep}}
 
 
 def _scores(env, rec: dict) -> dict[str, Any]:
-    """Reward per step, episode length and the outcome rates of ``_episodes``' records (host or traced arrays)."""
+    """Reward per step, episode length and the outcome rates of ``_team0``'s records (host or traced arrays)."""
     alive = rec["alive"] * 1.0  # [T, E]
     out = {"reward_per_step": (rec["reward"] * alive).sum() / alive.sum(), "episode_length": alive.sum(0).mean()}
     ended = {name: _ended(rec, metric) for metric, name in env.outcomes.items()}
@@ -82,7 +74,7 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     network without them; ``attention`` is its last hop, mean over heads, summed over relations), and
     ``final``: that episode's last ``Snapshot`` in the world frame (to group agents in plots).
     """
-    rec = _episodes(env, _policy_with_heads(network, params), key, num_episodes)
+    rec = jax.device_get(_evaluate_program(env, network, num_episodes)(params, key))
     out: dict[str, Any] = {"episodes": num_episodes, **{k: float(v) for k, v in _scores(env, rec).items()}}
     (graph, heads), live0 = rec["attention"], rec["alive"][:, 0]
     out["attention"] = graph[:, 0][live0].mean(0)  # [N, N], episode 0
@@ -93,23 +85,47 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _evaluate_program(env, network, num_episodes: int):
+    """``evaluate``'s greedy episodes as one jitted function of ``(params, key)``, built once per (env,
+    network, episodes): the parameters are data, so a script scoring many checkpoints compiles it once."""
+
+    def run(params, key):
+        policy = _policy_with_heads(network, params)
+        return _team0(env, acting.records(env, policy, key, env.config.episode_length, num_episodes, auto_reset=False))
+
+    return jax.jit(run)
+
+
 def play_match(env, red, blue, key, episodes: int = 50) -> tuple[int, int, int]:
     """A game of two teams (soccer): team 0 (red) acts with ``red = (network, params)``, team 1 (blue) with
     ``blue``; greedy. Returns (red wins, blue wins, draws) over ``episodes`` episodes, the wins being the
     scene's ``outcomes`` in team order."""
     if env.num_teams != 2 or len(env.outcomes) != 2:
         raise ValueError(f"cross-play needs a scene of two teams with an outcome each; {env.name} is not one")
-    is_red = jnp.asarray(env.first_team)
-    p_red, p_blue = acting.greedy_policy(*red), acting.greedy_policy(*blue)
-
-    def act(obs, k):
-        a_red, _ = p_red(obs, k)
-        a_blue, _ = p_blue(obs, k)
-        return jnp.where(is_red, a_red, a_blue)
-
-    rec = _episodes(env, act, key, episodes)
+    program = _match_program(env, red[0], blue[0], episodes)
+    rec = jax.device_get(program(red[1], blue[1], key))
     red_w, blue_w = (int(_ended(rec, metric).sum()) for metric in env.outcomes)
     return red_w, blue_w, episodes - red_w - blue_w
+
+
+@functools.lru_cache(maxsize=16)
+def _match_program(env, red_network, blue_network, episodes: int):
+    """``play_match``'s episodes as one jitted function of ``(red_params, blue_params, key)``: a cross-play
+    table of k algorithms compiles once per pair of network kinds, not k² times."""
+    is_red = jnp.asarray(env.first_team)
+
+    def run(red_params, blue_params, key):
+        p_red, p_blue = acting.greedy_policy(red_network, red_params), acting.greedy_policy(blue_network, blue_params)
+
+        def act(obs, k):
+            a_red, _ = p_red(obs, k)
+            a_blue, _ = p_blue(obs, k)
+            return jnp.where(is_red, a_red, a_blue)
+
+        return _team0(env, acting.records(env, act, key, env.config.episode_length, episodes, auto_reset=False))
+
+    return jax.jit(run)
 
 
 def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = True) -> dict[str, float]:

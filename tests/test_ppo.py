@@ -161,6 +161,28 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
         evaluate.versus_random(swarm_mjx.make("coverage", n_agents=3), learner.network, params, jax.random.PRNGKey(1))
 
 
+def test_evaluation_and_cross_play_compile_once_per_network_kind():
+    cfg = config.preset("ppo", "smoke")  # soccer 2 v 2, 10-step episodes
+    env, learner = restore.build(cfg)
+    a, b = (learner.init(jax.random.PRNGKey(s)).params for s in (0, 5))
+    first = evaluate.evaluate(env, learner.network, a, jax.random.PRNGKey(1), 3)
+    evaluate.evaluate(env, learner.network, b, jax.random.PRNGKey(1), 3)
+    assert evaluate._evaluate_program(env, learner.network, 3)._cache_size() == 1
+    assert first["episodes"] == 3 and first["attention"].shape == (env.n_agents, env.n_agents)
+    rates = [first[k] for k in ("goal_red", "goal_blue", "draw")]
+    assert all(0 <= r <= 1 for r in rates) and sum(rates) == pytest.approx(1.0)
+    # Three teams of one network kind: nine games, one compiled program; each game's outcomes add up.
+    result = evaluate.cross_play(
+        env,
+        {"a": (learner.network, a), "b": (learner.network, b), "c": (learner.network, a)},
+        jax.random.PRNGKey(2),
+        episodes=3,
+    )
+    assert evaluate._match_program(env, learner.network, learner.network, 3)._cache_size() == 1
+    assert all(sum(g) == 3 and min(g) >= 0 for row in result["table"].values() for g in row.values())
+    assert set(result["scores"]) == {"a", "b", "c"}
+
+
 class _FixedLogits:
     """A stand-in network: every agent's logits are its params."""
 
@@ -202,9 +224,10 @@ def test_cross_play_scores_reproduce_the_paper():
 
 
 def _random_episodes(env, num_episodes: int) -> dict:
-    """``evaluate._episodes``' records of the uniform random policy (key 5, as the trained policies')."""
+    """Evaluation's records (one episode per env) of the uniform random policy (key 5, as the trained policies')."""
     act = lambda obs, k: jax.random.randint(k, obs.self.shape[:-1], 0, 5, jnp.int32)  # noqa: E731
-    return evaluate._episodes(env, act, jax.random.PRNGKey(5), num_episodes)
+    roll = acting.rollout(env, act, jax.random.PRNGKey(5), env.config.episode_length, num_episodes, auto_reset=False)
+    return evaluate._team0(env, roll._asdict())
 
 
 @full_optimisation

@@ -86,6 +86,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         update_epochs=args.epochs,
         num_minibatches=args.minibatches,
         learning_rate=lr,
+        normaliser_lr_scale=args.normaliser_lr_scale,
     )
     network_cfg = dataclasses.replace(
         base.network,
@@ -133,6 +134,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "attention": network_cfg.label,
         "seed": seed,
         "learning_rate": lr,
+        "normaliser_lr_scale": learner_cfg.normaliser_lr_scale,
         "episode_length": episode_length,
         "to_50": steps_to(curve, 0.5),
         "to_80": steps_to(curve, 0.8),
@@ -161,6 +163,9 @@ def main() -> None:
     p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")
     p.add_argument("--diagnose", action="store_true", help="record attention sparsity and gamma at every evaluation")
     p.add_argument("--curriculum", action="store_true", help="each n starts from the previous n's parameters")
+    p.add_argument(
+        "--normaliser-lr-scale", type=float, default=1.0, help="sparse: the normalisers' learning rate / --lr"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/ladder_cpu.json"))
     args = p.parse_args()
     args.out.parent.mkdir(parents=True, exist_ok=True)

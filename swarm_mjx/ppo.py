@@ -47,6 +47,11 @@ class PPOConfig:
     vf_coef: float = 0.5
     ent_coef: float = 0.01
     max_grad_norm: float = 0.5
+    normaliser_lr_scale: float = 1.0
+    """The adaptive normalisers' parameters (every ``AdaptiveSparsemax``: phi_1, phi_2, psi, gamma) learn at
+    this fraction of ``learning_rate``; 1.0 (the paper): one learning rate for all. Below 1 slows how fast
+    the normaliser can sharpen a row to one-hot, where sparsemax passes no gradient to the attention's
+    scores (docs/RESULTS.md); 0 freezes it at its initialisation."""
     reward_scale: float = 0.1
     """Rewards are multiplied by this for learning (logged rewards stay raw): returns of O(1) keep the
     value loss from swamping the shared trunk's clipped gradient."""
@@ -73,6 +78,8 @@ class PPOConfig:
         return max(1, self.total_steps // self.steps_per_update)
 
     def validate(self) -> None:
+        if not (self.normaliser_lr_scale >= 0 and math.isfinite(self.normaliser_lr_scale)):
+            raise ValueError(f"normaliser_lr_scale must be a finite number >= 0, got {self.normaliser_lr_scale}")
         if not 0 < self.final_value_fraction <= 1:
             raise ValueError(f"final_value_fraction must be in (0, 1], got {self.final_value_fraction}")
         if self.num_envs * self.num_steps % self.num_minibatches:
@@ -194,7 +201,17 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
     if cfg.anneal_lr:
         total = cfg.num_updates * cfg.update_epochs * cfg.num_minibatches
         lr = optax.linear_schedule(cfg.learning_rate, 0.0, total)
-    return skip_if_not_finite(optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5)))
+    steps = [optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5)]
+    if cfg.normaliser_lr_scale != 1.0:  # Adam's step is invariant to the gradient's scale: scale the step
+        steps.append(optax.masked(optax.scale(cfg.normaliser_lr_scale), _normaliser_leaves))
+    return skip_if_not_finite(optax.chain(*steps))
+
+
+def _normaliser_leaves(params):
+    """True on the leaves inside an adaptive normaliser (``AdaptiveSparsemax`` submodules named ``normaliser``)."""
+    return jax.tree_util.tree_map_with_path(
+        lambda path, _: any(getattr(k, "key", None) == "normaliser" for k in path), params
+    )
 
 
 class Trainer(NamedTuple):

@@ -92,6 +92,30 @@ def test_non_finite_updates_never_reach_the_params(learning_rate, param, grad):
     assert int(good_state.notfinite_count) == 0 and int(good_state.total_notfinite) == 2
 
 
+@pytest.mark.parametrize("scale", [0.0, 0.1])
+def test_normaliser_lr_scale_scales_only_the_normalisers_steps(scale):
+    """The adaptive normalisers' parameters step at ``scale`` times the rest's rate (Adam's step from the
+    same gradients), every other parameter as with one learning rate; a negative scale is refused."""
+    net = make_network("sparse", hidden=16)
+    env = swarm_mjx.make("coverage", n_agents=3)
+    params = net.init(jax.random.PRNGKey(0), env.reset(jax.random.PRNGKey(1)).obs)
+    grads = jax.tree.map(lambda x: jnp.full_like(x, 1e-3), params)
+    base = ppo.PPOConfig(learning_rate=1e-3, max_grad_norm=1e9)
+    steps = {}
+    for s in (1.0, scale):
+        tx = ppo.make_optimizer(dataclasses.replace(base, normaliser_lr_scale=s))
+        steps[s] = tx.update(grads, tx.init(params), params)[0]
+    flat = jax.tree_util.tree_flatten_with_path
+    seen = set()
+    for (path, one), (_, scaled) in zip(flat(steps[1.0])[0], flat(steps[scale])[0], strict=True):
+        inside = "normaliser" in jax.tree_util.keystr(path)
+        seen.add(inside)
+        np.testing.assert_allclose(scaled, one * (scale if inside else 1.0), rtol=1e-6)
+    assert seen == {True, False}  # the sparse network has both kinds
+    with pytest.raises(ValueError, match="normaliser_lr_scale"):
+        dataclasses.replace(base, normaliser_lr_scale=-1.0).validate()
+
+
 def test_checkpoint_refuses_nan_params(tmp_path, trainer):
     state = trainer.init(jax.random.PRNGKey(0))
     bad = state._replace(params=jax.tree.map(lambda x: x * jnp.nan, state.params))

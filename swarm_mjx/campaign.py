@@ -385,7 +385,11 @@ def report(results: Path, out: Path) -> list[Path]:
         fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
         for name, cfg in members:
             folder = results / name
-            label = cfg.network.label + (" (curriculum)" if name.endswith("-cur") else "")
+            head = head_start(results, cfg)
+            label = cfg.network.label
+            if cfg.run.init_from is not None:  # a curriculum: its axes count the earlier sizes' training
+                label += " (curriculum, earlier sizes' steps included)" if head else " (curriculum, from 0)"
+            offset = head or {"env_steps": 0.0, "episodes": 0.0}
             ev = runs.read_rows(folder / "eval.jsonl") if (folder / "eval.jsonl").is_file() else []
             train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
             if ev:
@@ -394,14 +398,13 @@ def report(results: Path, out: Path) -> list[Path]:
                     axes[:4], itertools.product(("env_steps", "episodes"), (key, "reward_per_step")), strict=True
                 ):
                     x = _stat(ev, x_key)[0] if x_key == "episodes" else np.array([r[x_key] for r in ev], float)
-                    _band(ax, x, *_stat(ev, y_key), label)
+                    _band(ax, x + offset[x_key], *_stat(ev, y_key), label)
                     ax.set(xlabel=x_key.replace("_", " "), title=f"greedy eval: {y_key}")
             if train:
-                _band(
-                    axes[4], np.array([r["env_steps"] for r in train], float), *_stat(train, "reward_per_step"), label
-                )
+                x = np.array([r["env_steps"] for r in train], float) + offset["env_steps"]
+                _band(axes[4], x, *_stat(train, "reward_per_step"), label)
                 axes[4].set(xlabel="env steps", title="training reward_per_step")
-            table.append(_table_row(name, cfg, folder, ev))
+            table.append({**_table_row(name, cfg, folder, ev), "head_start": head})
         for ax in axes:
             if ax.lines:
                 ax.legend(fontsize=8)
@@ -414,6 +417,26 @@ def report(results: Path, out: Path) -> list[Path]:
     runs.write_json(out / "table.json", {"runs": table})
     (out / "table.md").write_text(_markdown(table))
     return [*written, out / "table.json", out / "table.md"]
+
+
+def head_start(results: Path, cfg: Config) -> dict[str, float] | None:
+    """What a curriculum run trained on before it started: ``env_steps`` and ``episodes`` (mean over seeds)
+    of the runs it continues, every earlier size, found in ``results`` by the folder name of each
+    ``run.init_from``; zeros for a run from scratch, None where an earlier run is not in ``results`` (its
+    steps unknown). A curriculum's cost to success is its own steps plus these."""
+    total = {"env_steps": 0.0, "episodes": 0.0}
+    seen: set[str] = set()
+    while cfg.run.init_from is not None:
+        name = Path(cfg.run.init_from).name
+        folder = results / name
+        meta = progress(folder)
+        if name in seen or meta is None or not (folder / "config.json").is_file():
+            return None
+        seen.add(name)
+        total["env_steps"] += float(np.mean(meta["env_steps"]))
+        total["episodes"] += float(np.mean(meta["episodes"]))
+        cfg = config.read(folder / "config.json")
+    return total
 
 
 def _band(ax, x, mean, std, label: str) -> None:
@@ -452,6 +475,8 @@ def _markdown(table: list[dict]) -> str:
     for r in table:
         key = r.get("outcome")
         steps = f"{r['env_steps']:,} / {r['total_steps']:,}"
+        if r.get("head_start"):
+            steps += f" (+ {r['head_start']['env_steps']:,.0f} at earlier sizes)"
         rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
         lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} |")
     return "\n".join(lines) + "\n"

@@ -8,6 +8,7 @@ import json
 import tarfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from swarm_mjx import campaign, restore, runs
@@ -126,5 +127,19 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
         assert campaign.finished(results / entry.name, entry), entry.name
     saved = campaign.config.read(results / second.name / "config.json")
     assert saved.run.init_from == work / first.name and saved.env.n_agents == 3
+    # The report counts a curriculum's earlier sizes: its axes and table start at the first size's steps.
+    before = campaign.progress(results / first.name)
+    head = campaign.head_start(results, saved)
+    assert (
+        head == {"env_steps": before["env_steps"], "episodes": float(np.mean(before["episodes"]))}
+        and head["env_steps"] > 0
+    )
+    assert campaign.head_start(results, campaign.config.read(results / first.name / "config.json")) == {
+        "env_steps": 0.0,
+        "episodes": 0.0,
+    }
+    campaign.report(results, tmp_path / "report")
+    assert f"(+ {before['env_steps']:,} at earlier sizes)" in (tmp_path / "report" / "table.md").read_text()
+    assert campaign.head_start(tmp_path / "elsewhere", saved) is None  # an earlier size not at hand: unknown
     with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})

@@ -16,12 +16,13 @@ the next call continues from there. The manifest is JSON::
      "grid": [{"scene": "coverage", "n_agents": [30], "attention": ["sparse", "dense", "sparsemax"]}]}
 
 Each grid entry is merged over ``defaults``; ``n_agents`` and ``attention`` may be lists (their product is
-taken); ``set`` maps field paths of the config tree (``"learner.num_envs"``) to values. One run trains its
-``seeds`` seeds together (``vmap``), so its folder holds every seed's curve. ``"curriculum": true`` with a
-list of ``n_agents``: each size after the first starts from the parameters the run of the size before it
-finished with (``--init-from``; the network does not depend on n), named ``<scene>-<n>-<network>-cur``; the
-first size is the plain run (shared with a grid entry that asks for it too). A run whose source is not
-finished waits for it.
+taken); ``set`` maps field paths of the config tree (``"learner.num_envs"``) to values; ``tag`` (letters,
+digits, ``.``, ``_``) ends the run's name, for variants the network's label does not name (a learner setting).
+One run trains its ``seeds`` seeds together (``vmap``), so its folder holds every seed's curve.
+``"curriculum": true`` with a list of ``n_agents``: each size after the first starts from the parameters the
+run of the size before it finished with (``--init-from``; the network does not depend on n), named
+``<scene>-<n>-<network>-cur``; the first size is the plain run (shared with a grid entry that asks for it
+too). A run whose source is not finished waits for it.
 """
 
 from __future__ import annotations
@@ -94,7 +95,10 @@ def _entry(spec: dict[str, Any]) -> Entry:
         cfg = _set(cfg, path, value)
     cfg.validate()
     n = cfg.env.make().n_agents if n is None else n
-    return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}", cfg)
+    tag = spec.get("tag")
+    if tag is not None and not (isinstance(tag, str) and tag.replace("_", "").replace(".", "").isalnum()):
+        raise ValueError(f"manifest: a tag is letters, digits, '.' or '_' (it ends the run's name), got {tag!r}")
+    return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}" + (f"-{tag}" if tag else ""), cfg)
 
 
 def _curriculum(merged: dict[str, Any]) -> list[Entry]:
@@ -379,7 +383,7 @@ def report(results: Path, out: Path) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     groups: dict[str, list[tuple[str, Config]]] = {}
     for name, cfg in _runs(results):
-        groups.setdefault(name.removesuffix("-cur").rsplit("-", 1)[0], []).append((name, cfg))
+        groups.setdefault(_size_of(name), []).append((name, cfg))
     written, table = [], []
     for group, members in groups.items():
         fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
@@ -417,6 +421,12 @@ def report(results: Path, out: Path) -> list[Path]:
     runs.write_json(out / "table.json", {"runs": table})
     (out / "table.md").write_text(_markdown(table))
     return [*written, out / "table.json", out / "table.md"]
+
+
+def _size_of(name: str) -> str:
+    """A run's figure: ``<scene>-<n>``, the start of its name (labels such as ``sparse-entity-dense`` and tags
+    have dashes of their own)."""
+    return "-".join(name.split("-", 2)[:2])
 
 
 def head_start(results: Path, cfg: Config) -> dict[str, float] | None:

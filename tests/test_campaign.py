@@ -65,6 +65,13 @@ def test_manifest_order_names_and_errors(tmp_path):
         e.name for f in ("campaign.json", "campaign-ladder.json") for e in campaign.load_manifest(ROOT / "train" / f)
     }
     assert {"coverage-30-sparsemax", "formation-20-dense", "soccer-20-sparse", "soccer-4-dense"} <= names
+    # A tag names a variant the label does not: a learner setting; the report still files it under its size.
+    tagged = {"scene": "coverage", "n_agents": 3, "attention": "sparse", "tag": "nlr0.1"}
+    (entry,) = campaign.expand({"grid": [{**tagged, "set": {"learner.normaliser_lr_scale": 0.1}}]})
+    assert entry.name == "coverage-3-sparse-nlr0.1" and entry.cfg.learner.normaliser_lr_scale == 0.1
+    assert campaign._size_of(entry.name) == campaign._size_of("coverage-3-sparse-entity-dense-cur") == "coverage-3"
+    with pytest.raises(ValueError, match="a tag is letters"):
+        campaign.expand({"grid": [{**tagged, "tag": "a/b"}]})
 
 
 def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):

@@ -13,6 +13,7 @@ from conftest import full_optimisation
 
 import swarm_mjx
 from swarm_mjx import acting, config, driver, evaluate, ppo, restore, runs
+from swarm_mjx.learners import ppo as learners_ppo
 from swarm_mjx.nn import make_network
 
 CFG = ppo.PPOConfig(num_envs=4, num_steps=8, num_minibatches=2, update_epochs=2, total_steps=4 * 8 * 4)
@@ -114,6 +115,11 @@ def test_normaliser_lr_scale_scales_only_the_normalisers_steps(scale):
     assert seen == {True, False}  # the sparse network has both kinds
     with pytest.raises(ValueError, match="normaliser_lr_scale"):
         dataclasses.replace(base, normaliser_lr_scale=-1.0).validate()
+    # A network without an adaptive normaliser would ignore the setting: refused, not silently unused.
+    gnn = learners_ppo.GNNConfig(attention="dense", hidden=16)
+    with pytest.raises(ValueError, match="'dense' has none"):
+        learners_ppo.make_learner(dataclasses.replace(base, normaliser_lr_scale=scale), gnn, env)
+    learners_ppo.make_learner(base, gnn, env)  # the default scale is fine with any network
 
 
 def test_checkpoint_refuses_nan_params(tmp_path, trainer):

@@ -70,6 +70,11 @@ def validate(config: ppo.PPOConfig) -> None:
 
 def make_learner(config: ppo.PPOConfig, network: GNNConfig, env) -> Learner:
     validate(config)
+    if config.normaliser_lr_scale != 1.0 and "sparse" not in (network.attention, network.entity_attention):
+        raise ValueError(
+            f"normaliser_lr_scale={config.normaliser_lr_scale:g} scales the adaptive normalisers' learning rate, "
+            f"but the network {network.label!r} has none (--attention sparse or --entity-attention sparse has)"
+        )
     net = network.build(env)
 
     @functools.cache

@@ -222,7 +222,7 @@ def warm_start(cfg: Config, learner: Learner, state):
         raise FileNotFoundError(
             f"--init-from {source}: expected a run folder holding {runs.PORTABLE} or a portable checkpoint (.npz)"
         )
-    meta = runs.read_meta(path)  # the config check first: a differing flag is named, not a missing array
+    meta = runs.portable_meta(path)  # the config check first: a differing flag is named, not a missing array
     recorded = path.parent / "config.json"
     saved = meta.get("config") or (runs.read_json(recorded) if recorded.is_file() else None)
     if saved is not None:

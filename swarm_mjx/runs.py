@@ -238,11 +238,6 @@ def _read_portable(path: Path, prefix: str = "") -> tuple[dict[str, np.ndarray],
     return stored, meta
 
 
-def read_meta(path: Path) -> dict[str, Any]:
-    """The meta of ``save_portable``'s file alone (no arrays read); ValueError naming the file if it is not one."""
-    return _read_portable(path, prefix="__meta__")[1]  # no array name starts with it
-
-
 class ParamsOnly(NamedTuple):
     """A portable checkpoint cut to its parameters (a shipped policy): the same array names as a run's."""
 
@@ -272,9 +267,9 @@ def load_params(path: Path, template) -> tuple[Any, dict[str, Any]]:
 
 
 def portable_meta(path: Path) -> dict[str, Any]:
-    """The counters ``save_portable`` stored (``update``, ``env_steps``, ``episodes``), without the arrays."""
-    with np.load(path, allow_pickle=False) as f:
-        return json.loads(str(f["__meta__"]))
+    """The meta ``save_portable`` stored (the counters ``update``, ``env_steps``, ``episodes``; the run's
+    config where it has one), without reading the arrays; ValueError naming the file if it is not one."""
+    return _read_portable(path, prefix="__meta__")[1]  # no array name starts with it
 
 
 def _placed_as(restored, like):

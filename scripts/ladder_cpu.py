@@ -93,6 +93,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         attention=attention,
         hidden=args.hidden,
         sparse_pool=args.sparse_pool,
+        sparse_init=args.sparse_init,
         entity_attention=args.entity_attention,
     )
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
@@ -158,6 +159,9 @@ def main() -> None:
     p.add_argument("--hidden", type=int, default=64)
     p.add_argument("--entity-attention", choices=("same", "sparse", "dense", "sparsemax"), default="same")
     p.add_argument("--sparse-pool", choices=("sum", "mean"), default="sum", help="sparse: the paper's sum or a mean")
+    p.add_argument(
+        "--sparse-init", choices=("paper", "sparsemax"), default="paper", help="sparse: start as plain sparsemax"
+    )
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")
     p.add_argument("--stop-at", type=float, default=0.9, help="stop a row once greedy success reaches this")

@@ -220,6 +220,37 @@ def test_adaptive_normaliser_mean_pool_does_not_grow_with_the_row() -> None:
         make_network("dense", sparse_pool="max")
 
 
+def test_adaptive_normaliser_sparsemax_init_starts_as_sparsemax() -> None:
+    """start="sparsemax": at initialisation the weights are within a few percent of plain sparsemax's, where
+    the default initialisation's G amplifies the logits (more rows one-hot than sparsemax on the same logits).
+    The default initialisation is unchanged by the option (the same parameters from the same key)."""
+    x = jnp.asarray(normal(15, 256, 5))
+    mask = jnp.asarray(np.random.default_rng(16).random((256, 5)) < 0.8).at[:, 0].set(True)
+    plain = sparsemax(x, mask)
+    for key in range(3):
+        module = AdaptiveSparsemax(start="sparsemax")
+        y = module.apply(module.init(jax.random.key(key), x, mask), x, mask)
+        assert float(jnp.max(jnp.abs(y - plain))) < 0.05, key
+        paper = AdaptiveSparsemax()
+        params = paper.init(jax.random.key(key), x, mask)
+        onehot = jnp.mean(jnp.max(paper.apply(params, x, mask), -1) > 0.999)
+        assert float(onehot) > float(jnp.mean(jnp.max(plain, -1) > 0.999)), key
+    default = AdaptiveSparsemax(start="paper").init(jax.random.key(0), x)
+    jax.tree.map(np.testing.assert_array_equal, default, AdaptiveSparsemax().init(jax.random.key(0), x))
+    with pytest.raises(ValueError, match="sparse_init 'zero'; valid: paper, sparsemax"):
+        make_network("sparse", sparse_init="zero")
+    with pytest.raises(ValueError, match="needs strict=True"):
+        AdaptiveSparsemax(start="sparsemax", strict=False).init(jax.random.key(0), x)
+    # The variant is named in the run's label wherever a network has an adaptive normaliser to start.
+    from swarm_mjx.learners.ppo import GNNConfig
+
+    assert GNNConfig(sparse_init="sparsemax").label == "sparse-init-sparsemax"
+    assert GNNConfig("dense", entity_attention="sparse", sparse_init="sparsemax").label == (
+        "dense-entity-sparse-init-sparsemax"
+    )
+    assert GNNConfig("dense", sparse_init="sparsemax").label == "dense"
+
+
 def test_adaptive_normaliser_gamma_limits() -> None:
     module = AdaptiveSparsemax()
     x = jnp.asarray(np.random.default_rng(10).permutation(np.linspace(-2.0, 2.0, 9)), jnp.float32)

@@ -29,6 +29,10 @@ class GNNConfig:
     """For ``--attention sparse``: pool the adaptive normaliser's phi_2 over a row by its sum (the paper) or
     its mean (a variant, named "sparse-mean", whose scale does not grow with n; for curricula over n)."""
 
+    sparse_init: Literal["paper", "sparsemax"] = "paper"
+    """The adaptive normalisers' initialisation: this code's for the paper's form, or "sparsemax", a variant
+    (label suffix "-init-sparsemax") whose normalisers start as plain sparsemax and learn their deviation."""
+
     entity_attention: Literal["same", "sparse", "dense", "sparsemax"] = "same"
     """The agent-to-entity attention's normaliser: "same" as ``--attention`` (the default), or one for every
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
@@ -42,6 +46,8 @@ class GNNConfig:
             label = f"sparse-{self.sparse_pool}"
         if self.entity_attention not in ("same", self.attention):
             label += f"-entity-{self.entity_attention}"
+        if self.sparse_init != "paper" and "sparse" in (self.attention, self.entity_attention):
+            label += f"-init-{self.sparse_init}"
         return label
 
     def validate(self) -> None:
@@ -57,6 +63,7 @@ class GNNConfig:
             multi_relational=env.num_teams > 1,
             hidden=self.hidden,
             sparse_pool=self.sparse_pool,
+            sparse_init=self.sparse_init,
             entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
         )

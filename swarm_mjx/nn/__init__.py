@@ -3,12 +3,14 @@
 from swarm_mjx.nn.attention import (
     ATTENTIONS,
     POOLS,
+    SPARSE_INITS,
     AdaptiveSparsemax,
     MultiHeadAttention,
     RelationalAttention,
     ScalarMLP,
     check_attention,
     check_pool,
+    check_sparse_init,
     relation_masks,
 )
 from swarm_mjx.nn.gnn import MLP, SwarmGNN, attention_sparsity, make_network
@@ -18,6 +20,7 @@ __all__ = [
     "ATTENTIONS",
     "MLP",
     "POOLS",
+    "SPARSE_INITS",
     "AdaptiveSparsemax",
     "MultiHeadAttention",
     "RelationalAttention",
@@ -26,6 +29,7 @@ __all__ = [
     "attention_sparsity",
     "check_attention",
     "check_pool",
+    "check_sparse_init",
     "make_network",
     "masked_softmax",
     "relation_masks",

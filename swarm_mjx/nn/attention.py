@@ -27,14 +27,17 @@ __all__ = [
     "AdaptiveSparsemax",
     "MultiHeadAttention",
     "RelationalAttention",
+    "SPARSE_INITS",
     "ScalarMLP",
     "check_attention",
     "check_pool",
+    "check_sparse_init",
     "relation_masks",
 ]
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
+SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
 
 def check_attention(attention: str) -> str:
@@ -49,6 +52,13 @@ def check_pool(pool: str) -> str:
     if pool not in POOLS:
         raise ValueError(f"unknown sparse_pool {pool!r}; valid: {', '.join(POOLS)}")
     return pool
+
+
+def check_sparse_init(init: str) -> str:
+    """Return ``init`` if it names an initialisation of the adaptive normaliser, else a ValueError listing them."""
+    if init not in SPARSE_INITS:
+        raise ValueError(f"unknown sparse_init {init!r}; valid: {', '.join(SPARSE_INITS)}")
+    return init
 
 
 def _softplus_inverse(y: float) -> float:
@@ -68,6 +78,8 @@ class ScalarMLP(nn.Module):
     positive: bool = False
     skip: bool = False
     skip_init: float = 0.1
+    out_scale: float = 1.0
+    """Multiplies the output layer's initial weights: small values start the MLP near its skip term."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -77,7 +89,9 @@ class ScalarMLP(nn.Module):
         # Spread the hidden kinks over the usual logit range; zero biases would put every kink at 0 and
         # make a positive-weight network constant for all negative inputs at initialisation.
         b1 = self.param("b1", nn.initializers.normal(1.0), (self.hidden,))
-        w2 = self.param("w2", init, (self.hidden, 1))
+        w2 = self.param(
+            "w2", nn.initializers.variance_scaling(self.out_scale**2, "fan_in", "truncated_normal"), (self.hidden, 1)
+        )
         b2 = self.param("b2", nn.initializers.zeros, (1,))
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
@@ -106,6 +120,12 @@ class AdaptiveSparsemax(nn.Module):
     allowed entries instead of their sum, so its scale does not grow with the row's length (the number of
     agents or landmarks): for carrying a network trained at one n to another. Order preservation holds
     either way (the pooled term is the same for every entry of a row).
+
+    ``start="sparsemax"`` is a variant as well: the MLPs' output layers start at 1% of their usual scale and the
+    skips' slopes at 1, so that ``G(x)`` starts within about 1% of ``x`` plus a constant per row and the
+    normaliser starts as plain sparsemax (``gamma`` = 1), learning its deviation from there. "paper" (the
+    default) is this code's initialisation of the paper's form, which the paper does not specify: ``G`` then
+    starts with a slope of about 5 on the logits (more one-hot rows than sparsemax on the same logits).
     """
 
     hidden: Sequence[int] = (16, 16, 64)
@@ -116,14 +136,20 @@ class AdaptiveSparsemax(nn.Module):
     remat: bool = True
     """Recompute the MLPs' hidden layers in the backward pass instead of storing them: R*H*N^2*64
     activations per hop that would otherwise go to memory and back. Same values and gradients."""
+    start: str = "paper"
+    """"paper" or "sparsemax": start as plain sparsemax (a variant; see above). Needs ``strict``.
+    (Not named ``init``: that is flax's ``Module.init``.)"""
 
     def setup(self) -> None:
         check_pool(self.pool)
+        if check_sparse_init(self.start) == "sparsemax" and not self.strict:
+            raise ValueError("start='sparsemax' needs strict=True: G starts as its skip term, which strict adds")
         h1, h2, h_psi = self.hidden
         mlp = nn.remat(ScalarMLP) if self.remat else ScalarMLP
-        self.phi1 = mlp(h1, positive=True, skip=self.strict)
-        self.phi2 = mlp(h2)
-        self.psi = mlp(h_psi, positive=True, skip=self.strict)
+        start = {"out_scale": 0.01, "skip_init": 1.0} if self.start == "sparsemax" else {}
+        self.phi1 = mlp(h1, positive=True, skip=self.strict, **start)
+        self.phi2 = mlp(h2, **start)
+        self.psi = mlp(h_psi, positive=True, skip=self.strict, **start)
         init = nn.initializers.constant(_softplus_inverse(self.gamma_init))
         self.gamma_raw = self.param("gamma_raw", init, ())
 
@@ -178,6 +204,8 @@ class MultiHeadAttention(nn.Module):
     """For ``attention="sparse"``: recompute the normaliser's hidden layers in the backward pass."""
     sparse_pool: str = "sum"
     """For ``attention="sparse"``: ``AdaptiveSparsemax.pool``."""
+    sparse_init: str = "paper"
+    """For ``attention="sparse"``: ``AdaptiveSparsemax.start``."""
 
     @nn.compact
     def __call__(
@@ -233,7 +261,9 @@ class MultiHeadAttention(nn.Module):
             return masked_softmax(logits, mask)
         if self.attention == "sparsemax":
             return sparsemax(logits, mask)
-        return AdaptiveSparsemax(pool=self.sparse_pool, remat=self.remat, name="normaliser")(logits, mask)
+        return AdaptiveSparsemax(pool=self.sparse_pool, remat=self.remat, start=self.sparse_init, name="normaliser")(
+            logits, mask
+        )
 
 
 class _Kernel(nn.Module):
@@ -275,6 +305,7 @@ class RelationalAttention(nn.Module):
     dtype: Any = None
     remat: bool = True
     sparse_pool: str = "sum"
+    sparse_init: str = "paper"
 
     @nn.compact
     def __call__(self, h: jax.Array, adjacency: jax.Array, team: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -290,6 +321,7 @@ class RelationalAttention(nn.Module):
                 dtype=self.dtype,
                 remat=self.remat,
                 sparse_pool=self.sparse_pool,
+                sparse_init=self.sparse_init,
                 name=f"relation_{r}",
             )
             out, w = att(h, h, masks[r])

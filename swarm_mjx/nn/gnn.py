@@ -26,6 +26,7 @@ from swarm_mjx.nn.attention import (
     RelationalAttention,
     check_attention,
     check_pool,
+    check_sparse_init,
     relation_masks,
 )
 
@@ -78,6 +79,8 @@ class SwarmGNN(nn.Module):
         differ in the graph alone).
       sparse_pool: the adaptive normaliser's pooling, "sum" (the paper) or "mean" (a variant for carrying
         a network across n; ``AdaptiveSparsemax.pool``). Only ``attention="sparse"`` reads it.
+      sparse_init: the adaptive normaliser's initialisation, "paper" or "sparsemax" (a variant that starts as
+        plain sparsemax; ``AdaptiveSparsemax.start``). Only the sparse normalisers read it.
       dtype: activations' dtype, e.g. ``jnp.bfloat16`` (parameters stay float32; attention logits, the
         normalisers, the policy logits and values are float32). None: float32 throughout.
     """
@@ -93,6 +96,7 @@ class SwarmGNN(nn.Module):
     remat: bool = True
     entity_attention: str | None = None
     sparse_pool: str = "sum"
+    sparse_init: str = "paper"
     dtype: Any = None
 
     @property
@@ -121,6 +125,7 @@ class SwarmGNN(nn.Module):
         """
         check_attention(self.attention)
         check_pool(self.sparse_pool)
+        check_sparse_init(self.sparse_init)
         entity_normaliser = check_attention(self.entity_attention or self.attention)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
@@ -142,6 +147,7 @@ class SwarmGNN(nn.Module):
             dtype=dt,
             remat=self.remat,
             sparse_pool=self.sparse_pool,
+            sparse_init=self.sparse_init,
             name="entity_attention",
         )
         e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
@@ -156,6 +162,7 @@ class SwarmGNN(nn.Module):
             dtype=dt,
             remat=self.remat,
             sparse_pool=self.sparse_pool,
+            sparse_init=self.sparse_init,
             name="message_attention",
         )
         update = MLP(width, dtype=dt, name="f_mp2")
@@ -203,6 +210,7 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
     """
     check_attention(attention)
     check_pool(kw.get("sparse_pool", "sum"))
+    check_sparse_init(kw.get("sparse_init", "paper"))
     if kw.get("entity_attention") is not None:
         check_attention(kw["entity_attention"])
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}

@@ -39,6 +39,12 @@ class GNNConfig:
     communication graph, which is where the paper puts its sparse attention)."""
 
     @property
+    def has_adaptive_normaliser(self) -> bool:
+        """Whether either attention uses the paper's adaptive normaliser (what ``sparse_init`` and the
+        learner's ``normaliser_lr_scale`` act on)."""
+        return "sparse" in (self.attention, self.entity_attention)
+
+    @property
     def label(self) -> str:
         """The run's name for this network (run folders, plots, cross-play)."""
         label = self.attention
@@ -46,7 +52,7 @@ class GNNConfig:
             label = f"sparse-{self.sparse_pool}"
         if self.entity_attention not in ("same", self.attention):
             label += f"-entity-{self.entity_attention}"
-        if self.sparse_init != "paper" and "sparse" in (self.attention, self.entity_attention):
+        if self.sparse_init != "paper" and self.has_adaptive_normaliser:
             label += f"-init-{self.sparse_init}"
         return label
 
@@ -77,7 +83,7 @@ def validate(config: ppo.PPOConfig) -> None:
 
 def make_learner(config: ppo.PPOConfig, network: GNNConfig, env) -> Learner:
     validate(config)
-    if config.normaliser_lr_scale != 1.0 and "sparse" not in (network.attention, network.entity_attention):
+    if config.normaliser_lr_scale != 1.0 and not network.has_adaptive_normaliser:
         raise ValueError(
             f"normaliser_lr_scale={config.normaliser_lr_scale:g} scales the adaptive normalisers' learning rate, "
             f"but the network {network.label!r} has none (--attention sparse or --entity-attention sparse has)"

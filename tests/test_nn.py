@@ -251,6 +251,33 @@ def test_adaptive_normaliser_sparsemax_init_starts_as_sparsemax() -> None:
     assert GNNConfig("dense", sparse_init="sparsemax").label == "dense"
 
 
+def test_network_labels_name_every_setting_that_acts() -> None:
+    """Two networks that differ get different labels (run folders, plots and cross-play key on them): the
+    pool and the init act wherever an adaptive normaliser is, the entity normaliser where it differs."""
+    import itertools
+
+    from swarm_mjx.learners.ppo import GNNConfig
+
+    labels: dict[str, tuple] = {}
+    for attention, entity, pool, init in itertools.product(
+        ("sparse", "dense", "sparsemax"),
+        ("same", "sparse", "dense", "sparsemax"),
+        ("sum", "mean"),
+        ("paper", "sparsemax"),
+    ):
+        config = GNNConfig(attention, sparse_pool=pool, sparse_init=init, entity_attention=entity)
+        adaptive = config.has_adaptive_normaliser
+        acting = (
+            attention,
+            attention if entity == "same" else entity,
+            pool if adaptive else None,
+            init if adaptive else None,
+        )
+        assert labels.setdefault(config.label, acting) == acting, f"{config.label!r} names two networks"
+    assert GNNConfig("dense", entity_attention="sparse", sparse_pool="mean").label == "dense-entity-sparse-mean"
+    assert GNNConfig(sparse_pool="mean", entity_attention="dense").label == "sparse-mean-entity-dense"
+
+
 def test_adaptive_normaliser_gamma_limits() -> None:
     module = AdaptiveSparsemax()
     x = jnp.asarray(np.random.default_rng(10).permutation(np.linspace(-2.0, 2.0, 9)), jnp.float32)

@@ -26,8 +26,9 @@ class GNNConfig:
     and losses stay float32 (``SwarmGNN.dtype``)."""
 
     sparse_pool: Literal["sum", "mean"] = "sum"
-    """For ``--attention sparse``: pool the adaptive normaliser's phi_2 over a row by its sum (the paper) or
-    its mean (a variant, named "sparse-mean", whose scale does not grow with n; for curricula over n)."""
+    """Where a network has the adaptive normaliser: pool its phi_2 over a row by its sum (the paper) or its
+    mean (a variant, named "sparse-mean" or "<attention>-entity-sparse-mean", whose scale does not grow with n;
+    for curricula over n)."""
 
     sparse_init: Literal["paper", "sparsemax"] = "paper"
     """The adaptive normalisers' initialisation: this code's for the paper's form, or "sparsemax", a variant
@@ -52,6 +53,8 @@ class GNNConfig:
             label = f"sparse-{self.sparse_pool}"
         if self.entity_attention not in ("same", self.attention):
             label += f"-entity-{self.entity_attention}"
+            if self.entity_attention == "sparse" and self.sparse_pool != "sum":
+                label += f"-{self.sparse_pool}"  # the pool acts on the entity attention alone here
         if self.sparse_init != "paper" and self.has_adaptive_normaliser:
             label += f"-init-{self.sparse_init}"
         return label

@@ -56,6 +56,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("paths", type=Path, nargs="+")
     p.add_argument("--json", type=Path, help="also write the table here")
+    p.add_argument("--n", type=int, help="with --compare: the size to compare at (default: the largest)")
+    p.add_argument("--compare", nargs=2, metavar=("A", "B"), help="two variants: tests of their seeds at --n")
     args = p.parse_args()
     table = summarise(args.paths)
     print("| variant | n | seeds | to 80% | reached 80% | last greedy success (mean) |")
@@ -71,6 +73,30 @@ def main() -> None:
         )
     if args.json:
         args.json.write_text(json.dumps(table, indent=1))
+    if args.compare:
+        print(compare(table, *args.compare, n=args.n))
+
+
+def compare(table: list[dict], a: str, b: str, n: int | None = None) -> str:
+    """Two-sided tests between two variants' seeds at size n: Fisher's exact test on how many reached 80% and
+    the Mann-Whitney U test on the last greedy success (scipy)."""
+    from scipy import stats
+
+    n = max(t["n"] for t in table) if n is None else n
+    cells = {t["variant"]: t for t in table if t["n"] == n}
+    for name in (a, b):
+        if name not in cells:
+            raise ValueError(f"no variant {name!r} at n={n}; have: {', '.join(sorted(cells))}")
+    ta, tb = cells[a], cells[b]
+    ka, kb = len(ta["seeds"]), len(tb["seeds"])
+    fisher = stats.fisher_exact([[ta["reached_80"], ka - ta["reached_80"]], [tb["reached_80"], kb - tb["reached_80"]]])
+    mwu = stats.mannwhitneyu(ta["last_success"], tb["last_success"], alternative="two-sided")
+    return (
+        f"n={n}: {a} reached 80% in {ta['reached_80']} of {ka}, {b} in {tb['reached_80']} of {kb}: Fisher p = "
+        f"{fisher.pvalue:.2f}; last greedy success mean {ta['mean_last_success']:.2f} against "
+        f"{tb['mean_last_success']:.2f}: "
+        f"Mann-Whitney p = {mwu.pvalue:.2f}"
+    )
 
 
 if __name__ == "__main__":

@@ -43,3 +43,13 @@ def test_summary_rejects_a_file_that_is_not_a_ladder_record(tmp_path: Path) -> N
     path.write_text("[1, 2]")
     with pytest.raises(ValueError, match="x.json: expected a scripts/ladder_cpu.py JSON"):
         ladder_summary.summarise([path])
+
+
+def test_compare_names_both_variants_and_rejects_an_unknown_one(tmp_path: Path) -> None:
+    paths = [_record(tmp_path / f"{k}.json", k, 1000 if k < 2 else None, 0.9 if k < 2 else 0.2, 0.5) for k in range(4)]
+    paths += [_record(tmp_path / f"n{k}.json", k, None, 0.1, 0.5, nlr="0.1") for k in range(4)]
+    table = ladder_summary.summarise(paths)
+    line = ladder_summary.compare(table, "sparse-init-sparsemax curriculum", "sparse-init-sparsemax nlr=0.1 curriculum")
+    assert "2 of 4" in line and "0 of 4" in line and "Fisher p = 0.43" in line  # 2/4 against 0/4: p = 6/14
+    with pytest.raises(ValueError, match="no variant 'dense' at n=5"):
+        ladder_summary.compare(table, "dense", "sparse-init-sparsemax curriculum")

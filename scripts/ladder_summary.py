@@ -27,13 +27,19 @@ def variant(args: dict, label: str) -> str:
 
 
 def summarise(paths: list[Path]) -> list[dict]:
+    """One entry per (variant, n), seeds pooled; a seed given twice (two files of one run) is a ValueError."""
     cells: dict[tuple[str, int], list[dict]] = collections.defaultdict(list)
+    seen: dict[tuple[str, int, int], Path] = {}
     for path in paths:
         record = json.loads(path.read_text())
         if not isinstance(record, dict) or "rows" not in record:
             raise ValueError(f"{path}: expected a scripts/ladder_cpu.py JSON (a dict with 'rows')")
         for row in record["rows"]:
-            cells[variant(record["args"], row["attention"]), row["n_agents"]].append(row)
+            key = variant(record["args"], row["attention"]), row["n_agents"]
+            first = seen.setdefault((*key, row["seed"]), path)
+            if first != path:
+                raise ValueError(f"{key[0]} n={key[1]} seed {row['seed']} is in both {first} and {path}")
+            cells[key].append(row)
     table = []
     for (name, n), rows in sorted(cells.items()):
         rows.sort(key=lambda r: r["seed"])
@@ -94,8 +100,7 @@ def compare(table: list[dict], a: str, b: str, n: int | None = None) -> str:
     return (
         f"n={n}: {a} reached 80% in {ta['reached_80']} of {ka}, {b} in {tb['reached_80']} of {kb}: Fisher p = "
         f"{fisher.pvalue:.2f}; last greedy success mean {ta['mean_last_success']:.2f} against "
-        f"{tb['mean_last_success']:.2f}: "
-        f"Mann-Whitney p = {mwu.pvalue:.2f}"
+        f"{tb['mean_last_success']:.2f}: Mann-Whitney p = {mwu.pvalue:.2f}"
     )
 
 

@@ -43,6 +43,9 @@ def test_summary_rejects_a_file_that_is_not_a_ladder_record(tmp_path: Path) -> N
     path.write_text("[1, 2]")
     with pytest.raises(ValueError, match="x.json: expected a scripts/ladder_cpu.py JSON"):
         ladder_summary.summarise([path])
+    twice = [_record(tmp_path / "a.json", 0, None, 0.5, 0.5), _record(tmp_path / "b.json", 0, None, 0.5, 0.5)]
+    with pytest.raises(ValueError, match="seed 0 is in both .*a.json and .*b.json"):
+        ladder_summary.summarise(twice)
 
 
 def test_compare_names_both_variants_and_rejects_an_unknown_one(tmp_path: Path) -> None:

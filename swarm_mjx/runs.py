@@ -113,7 +113,8 @@ class Checkpoints:
     def __init__(self, run_dir: Path, max_to_keep: int = 2):
         self.dir = (run_dir / "checkpoints").absolute()
         options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
-        self._mngr = ocp.CheckpointManager(self.dir, options=options)
+        # The handler named up front, so that a step's metadata can be read before any restore (below).
+        self._mngr = ocp.CheckpointManager(self.dir, options=options, item_handlers=ocp.StandardCheckpointHandler())
 
     @staticmethod
     def has_any(run_dir: Path) -> bool:
@@ -141,6 +142,7 @@ class Checkpoints:
         if not any(p.is_file() for p in folder.rglob("*")):
             raise ValueError(f"checkpoint {folder} is empty (its save was cut short, or its files were removed)")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _by_path(template))
+        self._check_shapes(step, folder, abstract)
         try:
             flat = self._mngr.restore(step, args=ocp.args.StandardRestore(abstract))
         except Exception as err:
@@ -152,6 +154,23 @@ class Checkpoints:
         out = [flat.get(jax.tree_util.keystr(p), x) for p, x in leaves]
         out = [_placed_as(y, x) for (_, x), y in zip(leaves, out, strict=True)]
         return jax.tree_util.tree_unflatten(treedef, out)
+
+    def _check_shapes(self, step: int, folder: Path, abstract: dict) -> None:
+        """ValueError naming the first array whose stored shape differs from ``abstract``'s, from the step's
+        metadata, before any array is read (a restore that orbax refuses part-way leaves its reads unfinished).
+        Metadata that cannot be read is left to the restore, whose error then says what is wrong."""
+        try:
+            stored = {k: tuple(v.shape) for k, v in self._mngr.item_metadata(step).items()}
+        except Exception:  # damaged or missing metadata: the restore below reports it
+            return
+        for name, want in abstract.items():
+            got = stored.get(name)
+            if got != tuple(want.shape):
+                found = "missing" if got is None else f"shaped {list(got)}"
+                raise ValueError(
+                    f"checkpoint {folder} does not match this run's configuration: {name} is {found}, "
+                    f"this run's is shaped {list(want.shape)}"
+                )
 
     def restore_newest(self, template) -> tuple[Any, int]:
         """(tree, step) of the newest checkpoint that restores into ``template``.

@@ -156,7 +156,9 @@ def test_mismatched_checkpoint_is_a_clear_error(tmp_path, trainer):
     with runs.Checkpoints(tmp_path) as ck:
         ck.save(1, trainer.init(jax.random.PRNGKey(0)))
     other = ppo.make_train(CFG, swarm_mjx.make("coverage", n_agents=5), make_network("sparse", hidden=32))
-    with runs.Checkpoints(tmp_path) as ck, pytest.raises(ValueError, match=r"checkpoints/1 does not match"):
+    # Found in the step's metadata before any array is read, naming the first array that differs.
+    match = r"checkpoints/1 does not match this run's configuration: \S+ is shaped \[.*\], this run's is shaped"
+    with runs.Checkpoints(tmp_path) as ck, pytest.raises(ValueError, match=match):
         ck.restore(other.init(jax.random.PRNGKey(0)))
 
 

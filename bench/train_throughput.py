@@ -6,10 +6,13 @@
 Per row: env steps/s of whole jitted updates (after a compiling warm-up call); FLOP per env step from
 XLA's cost analysis of an un-looped forward (one env) and of the PPO loss's gradient over one minibatch
 (XLA counts a loop body once, so the looped update's own figure would be wrong); the achieved TFLOP/s;
-and one update split into rollout, GAE and epochs, each timed as its own jitted function
-(``ppo.Phases``). Beside the GNN rows, in the same process, the floor of what this PPO loop costs: the
-same loop with an IPPO-style MLP policy (separate 64-64 tanh actor and critic over a flat observation,
-as JaxMARL's baselines train ``MPE_simple_spread_v3``). Prints a table and writes JSON after every row.
+the same analysis's bytes accessed per env step (a forward over a batch of envs, the gradient over a
+minibatch) and the achieved TB/s, to say whether an update is bound by memory traffic (the figure is the
+backend's own: a CPU's fusion is not a GPU's, so compare it only on one machine); and one update split into
+rollout, GAE and epochs, each timed as its own jitted function (``ppo.Phases``). Beside the GNN rows, in
+the same process, the floor of what this PPO loop costs: the same loop with an IPPO-style MLP policy
+(separate 64-64 tanh actor and critic over a flat observation, as JaxMARL's baselines train
+``MPE_simple_spread_v3``). Prints a table and writes JSON after every row.
 
 Speed settings (``--settings``), the network and PPO options each names (``SETTINGS``):
   main:   the code as it was before the speed work (unfolded entity attention, sorted sparsemax, no
@@ -52,6 +55,8 @@ SETTINGS: dict[str, dict] = {
     "fast-noremat": {**_FAST, "remat": False},
 }
 SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
+FORWARD_BATCH = 256
+"""Envs in the forward whose memory traffic is counted (per env: the batch's bytes over its size)."""
 
 
 class MLPPolicy(nn.Module):
@@ -87,10 +92,11 @@ def sparsemax_sorted(sort: bool):
         _SPARSEMAX.PAIRWISE_MAX_D = old
 
 
-def _flops(fn, *args) -> float:
+def _cost(fn, *args) -> tuple[float, float]:
+    """(FLOPs, bytes accessed) of ``fn`` compiled for this backend, from XLA's cost analysis."""
     cost = jax.jit(fn).lower(*args).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
-    return float(cost.get("flops", float("nan")))
+    return float(cost.get("flops", float("nan"))), float(cost.get("bytes accessed", float("nan")))
 
 
 def _timed(fn, *args, repeat: int = 1):
@@ -131,18 +137,24 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> di
 
         # FLOPs of one un-looped forward (one env) and of the loss gradient over one minibatch.
         one_obs = jax.tree.map(lambda x: x[0], state.env_state.obs)
-        fwd = _flops(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)
+        fwd = _cost(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)[0]
+        # Memory traffic of a forward over a batch of envs (over one env, the parameters' reads would count
+        # once per env): bytes per env, as XLA's fusion for this backend has them.
+        fb = min(num_envs, FORWARD_BATCH)
+        some_obs = jax.tree.map(lambda x: x[:fb], state.env_state.obs)
+        fwd_bytes = _cost(jax.vmap(lambda p, o: net.apply(p, o)[:2], (None, 0)), state.params, some_obs)[1] / fb
         (runner, traj, _), t_collect = _timed(tr.phases.collect, state)
         batch, t_gae = _timed(tr.phases.advantages, traj)
         t_learn = _timed(tr.phases.learn, runner, batch)[1] if args.phases else float("nan")
         mb = cfg.steps_per_update // cfg.num_minibatches
         minibatch = jax.tree.map(lambda x: x[:mb], batch)
-        grad = _flops(
+        grad, grad_bytes = _cost(
             lambda p, b: jax.grad(lambda q: ppo.ppo_loss(q, net.apply, b, cfg)[0])(p), state.params, minibatch
         )
     steps = cfg.steps_per_update * args.updates
     rollout_forwards = 1 + (cfg.final_value_capacity / num_envs if fraction < 1 else 1.0)
     flop_per_step = rollout_forwards * fwd + cfg.update_epochs * grad / mb
+    bytes_per_step = rollout_forwards * fwd_bytes + cfg.update_epochs * grad_bytes / mb
     sps = steps / dt
     return {
         "scene": scene,
@@ -161,6 +173,10 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> di
         "loss_grad_mflop_per_sample": grad / mb / 1e6,
         "gflop_per_env_step": flop_per_step / 1e9,
         "achieved_tflop_s": flop_per_step * sps / 1e12,
+        "forward_mb_per_env": fwd_bytes / 1e6,
+        "loss_grad_mb_per_sample": grad_bytes / mb / 1e6,
+        "mb_per_env_step": bytes_per_step / 1e6,
+        "achieved_tb_s": bytes_per_step * sps / 1e12,
         "phase_s": {"rollout": t_collect, "gae": t_gae, "epochs": t_learn},
         "finite": bool(jnp.isfinite(m["loss/value"]).all()),
     }
@@ -198,7 +214,7 @@ def main() -> None:
     rows = []
     print(
         f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'env st/s':>9s} {'GFLOP/st':>8s} "
-        f"{'TFLOP/s':>7s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"
+        f"{'TFLOP/s':>7s} {'MB/st':>6s} {'TB/s':>5s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"
     )
     for scene, att, setting, b in grid:
         try:
@@ -210,7 +226,8 @@ def main() -> None:
             ph = r["phase_s"]
             print(
                 f"{scene:9s} {att:9s} {setting:13s} {b:5d} {r['env_steps_per_s'] / 1e3:8.1f}k "
-                f"{r['gflop_per_env_step']:8.3f} {r['achieved_tflop_s']:7.1f} {ph['rollout']:7.3f} {ph['gae']:6.3f} "
+                f"{r['gflop_per_env_step']:8.3f} {r['achieved_tflop_s']:7.1f} {r['mb_per_env_step']:6.1f} "
+                f"{r['achieved_tb_s']:5.2f} {ph['rollout']:7.3f} {ph['gae']:6.3f} "
                 f"{ph['epochs']:7.3f} {r['compile_and_first_call_s']:6.0f}s",
                 flush=True,
             )

@@ -503,6 +503,32 @@ def test_folded_entity_attention_and_remat_compute_the_same_network(attention: s
         np.testing.assert_allclose(a, b, atol=1e-5 * scale)
 
 
+@pytest.mark.parametrize("d", [1, 2])
+def test_relu_mlp_hand_written_backward_matches_autodiff(d: int) -> None:
+    """The normaliser MLPs' recomputing backward against autodiff of the same expression, with hidden units
+    exactly at their kink (a relu's derivative at 0 is 0 in both) and several leading axes."""
+    from swarm_mjx.nn.attention import relu_mlp
+
+    rng = np.random.default_rng(80)
+    x = rng.standard_normal((3, 5, 7, d)).astype(np.float32)
+    x[0, 0] = 0.0
+    w1 = rng.standard_normal((d, 16)).astype(np.float32)
+    b1 = rng.standard_normal(16).astype(np.float32)
+    b1[:4] = 0.0  # with x = 0 above: pre-activations exactly 0
+    w2 = rng.standard_normal(16).astype(np.float32)
+    g = rng.standard_normal((3, 5, 7)).astype(np.float32)
+
+    def autodiff(x, w1, b1, w2):
+        return jnp.sum(jax.nn.relu(b1 + sum(x[..., i, None] * w1[i] for i in range(d))) * w2, axis=-1)
+
+    out, vjp = jax.vjp(relu_mlp, x, w1, b1, w2)
+    out_ref, vjp_ref = jax.vjp(autodiff, x, w1, b1, w2)
+    np.testing.assert_array_equal(out, out_ref)
+    for a, b in zip(vjp(g), vjp_ref(g), strict=True):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+
+
 def test_bfloat16_network_keeps_float32_parameters_and_outputs() -> None:
     net = make_network("sparse", multi_relational=True, hidden=32, qkv_dim=32, dtype=jnp.bfloat16)
     obs = random_obs(70, 6, 3, two_teams=True)

@@ -33,6 +33,7 @@ __all__ = [
     "check_pool",
     "check_sparse_init",
     "relation_masks",
+    "relu_mlp",
 ]
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
@@ -65,6 +66,43 @@ def _softplus_inverse(y: float) -> float:
     return math.log(math.expm1(y))
 
 
+def _hidden(x: jax.Array, w1: jax.Array, b1: jax.Array) -> jax.Array:
+    # d is 1 or 2 here: the hidden layer as broadcast multiply-adds (a dot would materialise it).
+    return b1 + sum(x[..., i, None] * w1[i] for i in range(x.shape[-1]))
+
+
+@jax.custom_vjp
+def relu_mlp(x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array) -> jax.Array:
+    """``sum_k w2_k relu(b1_k + x . w1[:, k])`` over the last axis, ``[..., d] -> [...]``, whose backward
+    pass recomputes the ``[..., hidden]`` layer from ``x`` rather than storing it.
+
+    The forward is a reduction XLA fuses without writing the hidden layer to memory. The backward is written
+    by hand: the hidden layer's gradient once, then the weights' gradients as dots over all elements. Left to
+    autodiff (even under ``jax.checkpoint``), XLA's CPU backend re-reads and re-writes ``[..., hidden]``
+    tensors about twice as often (docs/BENCHMARKS.md, 2026-12-19). Same values; gradients equal up to float
+    rounding (a relu's derivative at 0 is 0, as ``jax.nn.relu``'s).
+    """
+    return jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2, axis=-1)
+
+
+def _relu_mlp_fwd(x, w1, b1, w2):
+    return relu_mlp(x, w1, b1, w2), (x, w1, b1, w2)
+
+
+def _relu_mlp_bwd(res, g):
+    x, w1, b1, w2 = res
+    pre = _hidden(x, w1, b1)
+    hidden = pre.shape[-1]
+    g_pre = jnp.where(pre > 0, g[..., None] * w2, 0).reshape(-1, hidden)
+    g_x = (g_pre @ w1.T).reshape(x.shape)
+    g_w1 = x.reshape(-1, x.shape[-1]).T @ g_pre
+    g_w2 = g.reshape(-1) @ nn.relu(pre).reshape(-1, hidden)
+    return g_x, g_w1, jnp.sum(g_pre, axis=0), g_w2
+
+
+relu_mlp.defvjp(_relu_mlp_fwd, _relu_mlp_bwd)
+
+
 class ScalarMLP(nn.Module):
     """One-hidden-layer ReLU MLP ``R^d -> R`` applied over the last axis: ``[..., d] -> [...]``.
 
@@ -80,6 +118,8 @@ class ScalarMLP(nn.Module):
     skip_init: float = 0.1
     out_scale: float = 1.0
     """Multiplies the output layer's initial weights: small values start the MLP near its skip term."""
+    remat: bool = False
+    """Recompute the hidden layer in the backward pass instead of storing it (``relu_mlp``)."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -95,11 +135,12 @@ class ScalarMLP(nn.Module):
         b2 = self.param("b2", nn.initializers.zeros, (1,))
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
-        # d is 1 or 2 here: the hidden layer as broadcast multiply-adds and the output as a sum over it,
-        # which XLA fuses into one reduction that never writes the [..., hidden] activations to memory
-        # (a dot would materialise them).
-        pre = b1 + sum(x[..., i, None] * w1[i] for i in range(d))
-        out = jnp.sum(nn.relu(pre) * w2[:, 0], axis=-1, keepdims=True) + b2
+        # The output as a sum over the hidden layer, which XLA fuses into one reduction that never writes
+        # the [..., hidden] activations to memory.
+        if self.remat:
+            out = relu_mlp(x, w1, b1, w2[:, 0])[..., None] + b2
+        else:
+            out = jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2[:, 0], axis=-1, keepdims=True) + b2
         if self.skip:
             raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
             slope = nn.softplus(raw)
@@ -134,8 +175,9 @@ class AdaptiveSparsemax(nn.Module):
     pool: str = "sum"
     """How ``phi_2`` is pooled over a row: "sum" (the paper) or "mean" (the variant above)."""
     remat: bool = True
-    """Recompute the MLPs' hidden layers in the backward pass instead of storing them: R*H*N^2*64
-    activations per hop that would otherwise go to memory and back. Same values and gradients."""
+    """Recompute the MLPs' hidden layers in the backward pass instead of storing them (``relu_mlp``'s
+    hand-written backward): R*H*N^2*64 activations per hop that would otherwise go to memory and back. Same
+    values; gradients equal up to float rounding."""
     start: str = "paper"
     """"paper" or "sparsemax": start as plain sparsemax (a variant; see above). Needs ``strict``.
     (Not named ``init``: that is flax's ``Module.init``.)"""
@@ -145,11 +187,10 @@ class AdaptiveSparsemax(nn.Module):
         if check_sparse_init(self.start) == "sparsemax" and not self.strict:
             raise ValueError("start='sparsemax' needs strict=True: G starts as its skip term, which strict adds")
         h1, h2, h_psi = self.hidden
-        mlp = nn.remat(ScalarMLP) if self.remat else ScalarMLP
         start = {"out_scale": 0.01, "skip_init": 1.0} if self.start == "sparsemax" else {}
-        self.phi1 = mlp(h1, positive=True, skip=self.strict, **start)
-        self.phi2 = mlp(h2, **start)
-        self.psi = mlp(h_psi, positive=True, skip=self.strict, **start)
+        self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict, remat=self.remat, **start)
+        self.phi2 = ScalarMLP(h2, remat=self.remat, **start)
+        self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict, remat=self.remat, **start)
         init = nn.initializers.constant(_softplus_inverse(self.gamma_init))
         self.gamma_raw = self.param("gamma_raw", init, ())
 

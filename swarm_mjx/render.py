@@ -174,10 +174,11 @@ def select_env(tree, env_index: int):
 
 def captions_for(env, roll: Rollout, env_index: int = 0) -> list[str]:
     """One caption per frame of env ``env_index``: episode and step, reward (team 0's in a team game, whose
-    rewards are zero-sum), and the tally of the scene's outcomes so far (the score, or the successes)."""
+    rewards are zero-sum), and the tally of the scene's outcomes so far (the score, or the successes), each
+    under its metric's name ("success 3", not the evaluation's "success_rate": it is a count)."""
     step = roll.episode_step[:, env_index]
     reward = roll.reward[:, env_index]  # [T, N]
-    done = {name: roll.metrics[metric][:, env_index] > 0 for metric, name in env.outcomes.items()}
+    done = {metric: roll.metrics[metric][:, env_index] > 0 for metric in env.outcomes}
     teams = env.num_teams > 1
     out, episode, tally = [], 0, dict.fromkeys(done, 0)
     for t in range(len(step)):

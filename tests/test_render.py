@@ -48,6 +48,7 @@ def test_rollout_mp4_decodes_to_one_frame_per_step(tmp_path):
     np.testing.assert_array_equal(qpos, roll.qpos[:, 1])
     captions = render.captions_for(env, roll, 1)
     assert len(captions) == steps and captions[0].startswith("coverage ep 0 step 0")
+    assert captions[0].endswith("success 0")  # a count under the metric's name, not "success_rate"
 
     path = render.render_rollout(env, qpos, mocap, tmp_path / "out" / "c.mp4", captions=captions, width=96, height=64)
     assert path.is_file()

@@ -2,7 +2,8 @@
 # GPU session of 2026-12-15: PPO training throughput (#15), one call, most wanted first, each step cut to
 # the time left of TOTAL_S (a call may run 600 s). Results land in $OUT as they come.
 #   PART=1: coverage-30 sparse at 4096 envs with every exact lever ("fast") and bfloat16, beside the code
-#           before the speed work ("main"), then soccer, dense and the MLP peer with the fast settings.
+#           before the speed work ("main") and without the rematerialised normaliser ("fast-noremat"),
+#           then soccer, dense and the MLP peer with the fast settings.
 #   PART=2: the Pallas assignment kernel (#19); each training lever alone; formation; 1024 envs; minibatch
 #           count; sparsemax; XLA command buffers.
 set -u
@@ -25,6 +26,9 @@ if [ "$PART" = 1 ]; then
     --no-peer --out "$OUT/tt_cov_fast.json"
   step cov_main 120 $TT --scenes coverage --attentions sparse --settings main --num-envs 4096 --no-peer \
     --no-phases --out "$OUT/tt_cov_main.json"
+  # fast without remat: whether the hand-written normaliser backward (relu_mlp, 2026-12-19) helps on a GPU too
+  step cov_noremat 100 $TT --scenes coverage --attentions sparse --settings fast-noremat --num-envs 4096 \
+    --no-peer --no-phases --out "$OUT/tt_cov_noremat.json"
   step cov_bf16 100 $TT --scenes coverage --attentions sparse --settings fast-bf16 --num-envs 4096 \
     --no-peer --no-phases --out "$OUT/tt_cov_bf16.json"
   step soccer 100 $TT --scenes soccer --attentions sparse --settings fast --num-envs 4096 \

@@ -76,11 +76,11 @@ def relu_mlp(x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array) -> jax.A
     """``sum_k w2_k relu(b1_k + x . w1[:, k])`` over the last axis, ``[..., d] -> [...]``, whose backward
     pass recomputes the ``[..., hidden]`` layer from ``x`` rather than storing it.
 
-    The forward is a reduction XLA fuses without writing the hidden layer to memory. The backward is written
-    by hand: the hidden layer's gradient once, then the weights' gradients as dots over all elements. Left to
-    autodiff (even under ``jax.checkpoint``), XLA's CPU backend re-reads and re-writes ``[..., hidden]``
-    tensors about twice as often (docs/BENCHMARKS.md, 2026-12-19). Same values; gradients equal up to float
-    rounding (a relu's derivative at 0 is 0, as ``jax.nn.relu``'s).
+    The forward is written as one reduction, which a backend may fuse without writing the hidden layer to
+    memory (XLA's CPU backend still writes it; docs/BENCHMARKS.md, 2026-12-19). The backward is written by
+    hand: the hidden layer's gradient once, then the weights' gradients as dots over all elements. Left to
+    autodiff (even under ``jax.checkpoint``), XLA's CPU backend moved 1.8x the bytes for it. Same values;
+    gradients equal up to float rounding (a relu's derivative at 0 is 0, as ``jax.nn.relu``'s).
     """
     return jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2, axis=-1)
 
@@ -135,8 +135,8 @@ class ScalarMLP(nn.Module):
         b2 = self.param("b2", nn.initializers.zeros, (1,))
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
-        # The output as a sum over the hidden layer, which XLA fuses into one reduction that never writes
-        # the [..., hidden] activations to memory.
+        # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
+        # the [..., hidden] activations to memory (XLA's CPU backend does not).
         if self.remat:
             out = relu_mlp(x, w1, b1, w2[:, 0])[..., None] + b2
         else:

@@ -12,6 +12,7 @@ docs/ATTENTION.md gives the formulas as implemented and the choices made where t
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
@@ -94,9 +95,12 @@ def _relu_mlp_bwd(res, g):
     pre = _hidden(x, w1, b1)
     hidden = pre.shape[-1]
     g_pre = jnp.where(pre > 0, g[..., None] * w2, 0).reshape(-1, hidden)
-    g_x = (g_pre @ w1.T).reshape(x.shape)
-    g_w1 = x.reshape(-1, x.shape[-1]).T @ g_pre
-    g_w2 = g.reshape(-1) @ nn.relu(pre).reshape(-1, hidden)
+    # Full float32 dots: a GPU's default precision would round these sums' terms to TF32, which autodiff's
+    # elementwise reductions do not. They are thin (one side is d or 1 wide): memory-bound either way.
+    dot = functools.partial(jnp.matmul, precision=jax.lax.Precision.HIGHEST)
+    g_x = dot(g_pre, w1.T).reshape(x.shape)
+    g_w1 = dot(x.reshape(-1, x.shape[-1]).T, g_pre)
+    g_w2 = dot(g.reshape(-1), nn.relu(pre).reshape(-1, hidden))
     return g_x, g_w1, jnp.sum(g_pre, axis=0), g_w2
 
 

@@ -72,6 +72,10 @@ def _hidden(x: jax.Array, w1: jax.Array, b1: jax.Array) -> jax.Array:
     return b1 + sum(x[..., i, None] * w1[i] for i in range(x.shape[-1]))
 
 
+def _relu_mlp(x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array) -> jax.Array:
+    return jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2, axis=-1)
+
+
 @jax.custom_vjp
 def relu_mlp(x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array) -> jax.Array:
     """``sum_k w2_k relu(b1_k + x . w1[:, k])`` over the last axis, ``[..., d] -> [...]``, whose backward
@@ -83,11 +87,11 @@ def relu_mlp(x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array) -> jax.A
     autodiff (even under ``jax.checkpoint``), XLA's CPU backend moved 1.8x the bytes for it. Same values;
     gradients equal up to float rounding (a relu's derivative at 0 is 0, as ``jax.nn.relu``'s).
     """
-    return jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2, axis=-1)
+    return _relu_mlp(x, w1, b1, w2)
 
 
 def _relu_mlp_fwd(x, w1, b1, w2):
-    return relu_mlp(x, w1, b1, w2), (x, w1, b1, w2)
+    return _relu_mlp(x, w1, b1, w2), (x, w1, b1, w2)
 
 
 def _relu_mlp_bwd(res, g):
@@ -140,11 +144,9 @@ class ScalarMLP(nn.Module):
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
         # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
-        # the [..., hidden] activations to memory (XLA's CPU backend does not).
-        if self.remat:
-            out = relu_mlp(x, w1, b1, w2[:, 0])[..., None] + b2
-        else:
-            out = jnp.sum(nn.relu(_hidden(x, w1, b1)) * w2[:, 0], axis=-1, keepdims=True) + b2
+        # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
+        # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
+        out = (relu_mlp if self.remat else _relu_mlp)(x, w1, b1, w2[:, 0])[..., None] + b2
         if self.skip:
             raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
             slope = nn.softplus(raw)

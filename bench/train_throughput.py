@@ -12,7 +12,9 @@ backend's own: a CPU's fusion is not a GPU's, so compare it only on one machine)
 rollout, GAE and epochs, each timed as its own jitted function (``ppo.Phases``). Beside the GNN rows, in
 the same process, the floor of what this PPO loop costs: the same loop with an IPPO-style MLP policy
 (separate 64-64 tanh actor and critic over a flat observation, as JaxMARL's baselines train
-``MPE_simple_spread_v3``). Prints a table and writes JSON after every row.
+``MPE_simple_spread_v3``). Prints a table and writes JSON after every row; a row is also saved, marked
+``partial``, as soon as its throughput is timed, and a progress line follows each stage: on a GPU the
+analysis after the timing compiles programs of its own and can take minutes (``--no-analysis`` skips it).
 
 Speed settings (``--settings``), the network and PPO options each names (``SETTINGS``):
   main:   the code as it was before the speed work (unfolded entity attention, sorted sparsemax, no
@@ -107,7 +109,10 @@ def _timed(fn, *args, repeat: int = 1):
     return out, (time.perf_counter() - t0) / repeat
 
 
-def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> dict:
+def measure(scene: str, attention: str, setting: str, num_envs: int, args, partial=None) -> dict:
+    """One row. ``partial(row)``, if given, receives the row as soon as the throughput is timed (before the
+    cost analysis and the phase split, which compile programs of their own), and ``args.analysis=False``
+    skips those (their columns NaN): a call cut short still returns the throughput."""
     opts = dict(SETTINGS[setting])
     sort = opts.pop("sort", False)
     fraction = opts.pop("final_value_fraction")
@@ -126,49 +131,68 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> di
         net = MLPPolicy()
     else:
         net = make_network(attention, env.num_actions, multi_relational=env.num_teams > 1, **opts)
+    t_row = time.perf_counter()
+
+    def stage(name: str) -> None:
+        print(f"  {scene} {attention} {setting} {num_envs}: {name} at +{time.perf_counter() - t_row:.0f}s", flush=True)
+
+    nan = float("nan")
     with sparsemax_sorted(sort):
         tr = ppo.make_train(cfg, env, net, updates_per_call=args.updates)
         t0 = time.perf_counter()
         state = jax.block_until_ready(tr.init(jax.random.PRNGKey(0)))
+        stage("init compiled and run")
         state, _ = jax.block_until_ready(tr.update(state))
         compile_s = time.perf_counter() - t0
+        stage("update compiled and run")
         state, dt = _timed(lambda s: tr.update(s)[0], state)
         _, m = tr.update(state)
-
-        # FLOPs of one un-looped forward (one env) and of the loss gradient over one minibatch.
-        one_obs = jax.tree.map(lambda x: x[0], state.env_state.obs)
-        fwd = _cost(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)[0]
-        # Memory traffic of a forward over a batch of envs (over one env, the parameters' reads would count
-        # once per env): bytes per env, as XLA's fusion for this backend has them.
-        fb = min(num_envs, FORWARD_BATCH)
-        some_obs = jax.tree.map(lambda x: x[:fb], state.env_state.obs)
-        fwd_bytes = _cost(jax.vmap(lambda p, o: net.apply(p, o)[:2], (None, 0)), state.params, some_obs)[1] / fb
-        (runner, traj, _), t_collect = _timed(tr.phases.collect, state)
-        batch, t_gae = _timed(tr.phases.advantages, traj)
-        t_learn = _timed(tr.phases.learn, runner, batch)[1] if args.phases else float("nan")
+        steps = cfg.steps_per_update * args.updates
+        row = {
+            "scene": scene,
+            "attention": attention,
+            "setting": setting,
+            "options": SETTINGS[setting],
+            "n_agents": env.n_agents,
+            "num_envs": num_envs,
+            "num_steps": cfg.num_steps,
+            "num_minibatches": cfg.num_minibatches,
+            "update_epochs": cfg.update_epochs,
+            "env_steps_per_s": steps / dt,
+            "seconds_per_update": dt / args.updates,
+            "compile_and_first_call_s": compile_s,
+            "finite": bool(jnp.isfinite(m["loss/value"]).all()),
+        }
+        stage(f"timed: {row['env_steps_per_s'] / 1e3:.1f}k env steps/s")
+        if partial is not None:
+            partial({**row, "partial": True})
+        fwd = fwd_bytes = grad = grad_bytes = t_collect = t_gae = t_learn = nan
         mb = cfg.steps_per_update // cfg.num_minibatches
-        minibatch = jax.tree.map(lambda x: x[:mb], batch)
-        grad, grad_bytes = _cost(
-            lambda p, b: jax.grad(lambda q: ppo.ppo_loss(q, net.apply, b, cfg)[0])(p), state.params, minibatch
-        )
-    steps = cfg.steps_per_update * args.updates
+        if args.analysis:
+            # FLOPs of one un-looped forward (one env) and of the loss gradient over one minibatch.
+            one_obs = jax.tree.map(lambda x: x[0], state.env_state.obs)
+            fwd = _cost(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)[0]
+            # Memory traffic of a forward over a batch of envs (over one env, the parameters' reads would
+            # count once per env): bytes per env, as XLA's fusion for this backend has them.
+            fb = min(num_envs, FORWARD_BATCH)
+            some_obs = jax.tree.map(lambda x: x[:fb], state.env_state.obs)
+            fwd_bytes = _cost(jax.vmap(lambda p, o: net.apply(p, o)[:2], (None, 0)), state.params, some_obs)[1] / fb
+            stage("forward cost analysed")
+            (runner, traj, _), t_collect = _timed(tr.phases.collect, state)
+            batch, t_gae = _timed(tr.phases.advantages, traj)
+            t_learn = _timed(tr.phases.learn, runner, batch)[1] if args.phases else nan
+            stage("phases timed")
+            minibatch = jax.tree.map(lambda x: x[:mb], batch)
+            grad, grad_bytes = _cost(
+                lambda p, b: jax.grad(lambda q: ppo.ppo_loss(q, net.apply, b, cfg)[0])(p), state.params, minibatch
+            )
+            stage("loss gradient cost analysed")
     rollout_forwards = 1 + (cfg.final_value_capacity / num_envs if fraction < 1 else 1.0)
     flop_per_step = rollout_forwards * fwd + cfg.update_epochs * grad / mb
     bytes_per_step = rollout_forwards * fwd_bytes + cfg.update_epochs * grad_bytes / mb
-    sps = steps / dt
+    sps = row["env_steps_per_s"]
     return {
-        "scene": scene,
-        "attention": attention,
-        "setting": setting,
-        "options": SETTINGS[setting],
-        "n_agents": env.n_agents,
-        "num_envs": num_envs,
-        "num_steps": cfg.num_steps,
-        "num_minibatches": cfg.num_minibatches,
-        "update_epochs": cfg.update_epochs,
-        "env_steps_per_s": sps,
-        "seconds_per_update": dt / args.updates,
-        "compile_and_first_call_s": compile_s,
+        **row,
         "forward_mflop_per_env": fwd / 1e6,
         "loss_grad_mflop_per_sample": grad / mb / 1e6,
         "gflop_per_env_step": flop_per_step / 1e9,
@@ -178,7 +202,6 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args) -> di
         "mb_per_env_step": bytes_per_step / 1e6,
         "achieved_tb_s": bytes_per_step * sps / 1e12,
         "phase_s": {"rollout": t_collect, "gae": t_gae, "epochs": t_learn},
-        "finite": bool(jnp.isfinite(m["loss/value"]).all()),
     }
 
 
@@ -195,6 +218,13 @@ def main() -> None:
     p.add_argument("--peer", action=argparse.BooleanOptionalAction, default=True, help="the MLP-policy rows")
     p.add_argument(
         "--phases", action=argparse.BooleanOptionalAction, default=True, help="time the epochs on their own too"
+    )
+    p.add_argument(
+        "--analysis",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="the FLOP/bytes cost analysis and the phase split after the timing (they compile programs of their "
+        "own: minutes on a GPU); each row is saved, marked partial, as soon as its throughput is timed",
     )
     p.add_argument("--out", type=Path, default=Path("bench/results/train_throughput.json"))
     args = p.parse_args()
@@ -216,9 +246,14 @@ def main() -> None:
         f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'env st/s':>9s} {'GFLOP/st':>8s} "
         f"{'TFLOP/s':>7s} {'MB/st':>6s} {'TB/s':>5s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"
     )
+
+    def save(extra=()) -> None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"meta": meta, "rows": [*rows, *extra]}, indent=1))
+
     for scene, att, setting, b in grid:
         try:
-            r = measure(scene, att, setting, b, args)
+            r = measure(scene, att, setting, b, args, partial=lambda row: save([row]))
         except Exception as e:  # noqa: BLE001 -- one failing row (e.g. out of memory) must not lose the rest
             r = {"scene": scene, "attention": att, "setting": setting, "num_envs": b, "error": repr(e)[:500]}
             print(f"{scene:9s} {att:9s} {setting:13s} {b:5d} ERROR {r['error'][:200]}", flush=True)
@@ -232,8 +267,7 @@ def main() -> None:
                 flush=True,
             )
         rows.append(r)
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        save()
     print(f"wrote {args.out}")
 
 

@@ -83,3 +83,33 @@ def jitted(scene: str, **overrides):
 @pytest.fixture(params=swarm_mjx.SCENES)
 def scene(request):
     return request.param
+
+
+LONGEST_FIRST = (
+    "test_ppo.py",  # 418 s
+    "test_cli.py",  # 374
+    "test_campaign.py",  # 268
+    "test_env.py",  # 226
+    "test_maac.py",  # 187
+    "test_bfloat16_learning.py",  # 163
+    "test_nn.py",  # 110
+    "test_assign.py",  # 100
+    "test_sharding.py",  # 82
+    "test_scene_registry.py",  # 50
+    "test_assign_pallas.py",  # 47
+    "test_pettingzoo.py",  # 41
+    "test_runs.py",  # 38
+    "test_cpu.py",  # 35
+    "test_render.py",  # 33
+    "test_packaging.py",  # 15
+)
+"""Test files by their time in a cold run on a 2-core CPU, longest first (the sum of their tests' durations,
+2026-12-19, docs/BENCHMARKS.md). With ``--dist loadfile --no-loadscope-reorder`` (the README's command) the two
+workers take the files in this order, longest first as for sharing any jobs between machines, instead of xdist's
+order by test count, which left the long one-test files (the learning floors) for last. Files not named here
+follow, in their own order."""
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: a file's tests keep their order

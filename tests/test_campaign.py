@@ -14,7 +14,9 @@ import pytest
 from swarm_mjx import campaign, restore, runs
 
 ROOT = Path(__file__).resolve().parents[1]
-SHORT, LONG = "coverage-3-sparse", "coverage-3-dense"
+SHORT, LONG = "coverage-2-sparse", "coverage-3-sparse"
+# Both sparse, as the curriculum test's coverage 2 -> 3 below: its programs are the ones these two runs compile,
+# and the persistent compilation cache serves them (this file cold, 2-core CPU: compiling 172 s -> 141 s).
 MANIFEST = {
     "defaults": {
         "preset": "smoke",
@@ -27,8 +29,8 @@ MANIFEST = {
         },
     },
     "grid": [  # listed longest first: the campaign orders them smallest first
-        {"scene": "coverage", "n_agents": 3, "attention": "dense", "total_steps": 64_000},
-        {"scene": "coverage", "n_agents": 3, "attention": "sparse", "total_steps": 64},
+        {"scene": "coverage", "n_agents": 3, "attention": "sparse", "total_steps": 64_000},
+        {"scene": "coverage", "n_agents": 2, "attention": "sparse", "total_steps": 64},
     ],
 }
 
@@ -89,7 +91,7 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     ev = runs.read_rows(results / SHORT / "eval.jsonl")
     assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
     assert len(ev[0]["success_rate"]) == 1  # a list per seed
-    assert restore.load_run(results / SHORT)[3].env.n_agents == 3  # a results/ folder loads for cross-play, video
+    assert restore.load_run(results / SHORT)[3].env.n_agents == 2  # a results/ folder loads for cross-play, video
     # The first call had no time left to start the second run, so two more calls: the second must continue
     # the first's rows.
     seen = []
@@ -108,7 +110,7 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
 
     out = tmp_path / "report"
     assert main(["--report", "--results", str(results), "--report-out", str(out)]) == 0
-    assert (out / "coverage-3.png").stat().st_size > 0
+    assert (out / "coverage-2.png").stat().st_size > 0 and (out / "coverage-3.png").stat().st_size > 0
     table = (out / "table.md").read_text()
     assert SHORT in table and LONG in table and "success_rate" in table
 

@@ -128,6 +128,11 @@ def _match_program(env, red_network, blue_network, episodes: int):
     return jax.jit(run)
 
 
+OPPONENTS = ("random", "scripted")
+"""``versus``' opponents: a team of uniformly random actions; the scene's scripted team (soccer: every agent
+goes for the ball from behind, ``Soccer.scripted_actions``)."""
+
+
 def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = True) -> dict[str, float]:
     """The greedy team against a team of uniformly random actions, ``episodes`` as red and as many as blue,
     beside two random teams: what a short run has learned when it cannot yet beat itself. ``greedy=False``:
@@ -141,13 +146,27 @@ def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = 
     as blue; random as red, as blue) are one jitted program: the team, the policy and its parameters are
     data, not closures, so calls with new parameters reuse the compiled program.
     """
+    return versus(env, network, params, key, "random", episodes, greedy)
+
+
+def versus(
+    env, network, params, key, opponent: str = "random", episodes: int = 64, greedy: bool = True
+) -> dict[str, float]:
+    """``versus_random`` against any of ``OPPONENTS``: the team against ``opponent`` over both colours, and as
+    the reference ``<opponent>/<name>``: the opponent's team against a random team (for ``"random"``, two
+    random teams), so a score against the scripted team reads beside what the scripted team does to random
+    play. Same returns and one jitted program, as ``versus_random``."""
     if env.num_teams != 2 or len(env.outcomes) != 2:
-        raise ValueError(f"versus_random needs a scene of two teams with an outcome each; {env.name} is not one")
+        raise ValueError(f"versus needs a scene of two teams with an outcome each; {env.name} is not one")
+    if opponent not in OPPONENTS:
+        raise ValueError(f"opponent must be one of {OPPONENTS}, got {opponent!r}")
+    if opponent == "scripted" and (not hasattr(env, "scripted_actions") or env.config.continuous_actions):
+        raise ValueError(f"opponent='scripted' needs a scene with a scripted team and discrete actions; {env.name}")
     sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
-    program = _versus_random_program(env, network, episodes, greedy)
+    program = _versus_program(env, network, episodes, greedy, opponent)
     res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4)))
     out: dict[str, float] = {}
-    for prefix, games in (("", slice(0, 2)), ("random/", slice(2, 4))):
+    for prefix, games in (("", slice(0, 2)), (f"{opponent}/", slice(2, 4))):
         for name, values in res.items():
             out[prefix + name] = float(np.mean(values[games]))
         out[prefix + "draw"] = 1.0 - out[prefix + "win"] - out[prefix + "loss"]
@@ -155,9 +174,11 @@ def versus_random(env, network, params, key, episodes: int = 64, greedy: bool = 
 
 
 @functools.lru_cache(maxsize=8)
-def _versus_random_program(env, network, episodes: int, greedy: bool):
-    """``versus_random``'s four games as one jitted function of ``(params, sides, learned, keys)``: built once
-    per (env, network, episodes, policy kind), so a script scoring many checkpoints compiles it once."""
+def _versus_program(env, network, episodes: int, greedy: bool, opponent: str):
+    """``versus``' four games as one jitted function of ``(params, sides, learned, keys)``: built once per
+    (env, network, episodes, policy kind, opponent), so a script scoring many checkpoints compiles it once.
+    In a game the team on ``side`` plays the network (``learned``) or, for the reference, the opponent; the
+    other team plays the opponent or, for the reference, random actions."""
     team = jnp.asarray(env.team)
     qvel = jnp.zeros(env.mj_model.nv)
 
@@ -166,9 +187,11 @@ def _versus_random_program(env, network, episodes: int, greedy: bool):
 
         def act(obs, k):
             k_net, k_rand = jax.random.split(k)
-            mine = (team == side) & learned
-            chosen = learned_policy(obs, k_net)[0]
-            return jnp.where(mine, chosen, jax.random.randint(k_rand, team.shape, 0, env.num_actions))
+            rand = jax.random.randint(k_rand, team.shape, 0, env.num_actions)
+            other = rand if opponent == "random" else env.scripted_actions(obs)
+            mine = jnp.where(learned, learned_policy(obs, k_net)[0], other)
+            theirs = jnp.where(learned, other, rand)
+            return jnp.where(team == side, mine, theirs)
 
         rec = acting.records(env, act, key, env.config.episode_length, episodes, auto_reset=False)
         rec = _team0(env, rec)

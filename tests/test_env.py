@@ -359,6 +359,19 @@ def test_soccer_mirrored_observations():
     np.testing.assert_allclose(ctrl, [[1, 0], [-1, 0]])
 
 
+def test_soccer_scripted_team_goes_for_the_ball_from_behind():
+    """``Soccer.scripted_actions`` (``evaluate.versus``' scripted opponent), read from the observation in each
+    team's own frame: lined up behind the ball it pushes toward the opponent's goal; beside or in front of
+    the ball it heads for the point behind it. Blue's actions are in its mirrored frame (+x attacks)."""
+    env = swarm_mjx.make("soccer", n_agents=4)  # red 0, 1; blue 2, 3
+    # red 0 behind the ball, red 1 beside it; blue 2 behind it (blue attacks -x), blue 3 in front of it.
+    obs = jax.jit(env.observe)(snap_of(env, [[-0.5, 0.0], [0.0, 0.5], [0.5, 0.0], [-0.5, -0.3]], ball=(0.0, 0.0)))
+    plus_x, minus_x, minus_y = 2, 1, 3  # rows of DISCRETE_CONTROLS
+    np.testing.assert_array_equal(env.scripted_actions(obs), [plus_x, minus_y, plus_x, minus_x])
+    batched = jax.tree.map(lambda x: jnp.stack([x, x]), obs)  # any leading batch axes
+    assert env.scripted_actions(batched).shape == (2, 4)
+
+
 def test_soccer_entity_types():
     """Each entity carries its type (ball, own goal, opponent goal) as a one-hot, the same for both colours,
     so the three are told apart even where their relative positions coincide; entity_types=False keeps the

@@ -185,12 +185,20 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
     # Other parameters: the same compiled program (params are data), the random teams' games unchanged.
     other = learner.init(jax.random.PRNGKey(5)).params
     again = evaluate.versus_random(env, learner.network, other, jax.random.PRNGKey(1), episodes=4, greedy=False)
-    assert evaluate._versus_random_program(env, learner.network, 4, False)._cache_size() == 1
+    assert evaluate._versus_program(env, learner.network, 4, False, "random")._cache_size() == 1
     assert {k: v for k, v in again.items() if k.startswith("random/")} == {
         k: v for k, v in out.items() if k.startswith("random/")
     }
     with pytest.raises(ValueError, match="two teams"):
         evaluate.versus_random(swarm_mjx.make("coverage", n_agents=3), learner.network, params, jax.random.PRNGKey(1))
+    # The scripted opponent: the team against it, and beside that the scripted team against a random one. It
+    # goes for the ball, so its nearest agent keeps closer to the ball than a random team's does.
+    scripted = evaluate.versus(env, learner.network, params, jax.random.PRNGKey(1), "scripted", episodes=4)
+    for prefix in ("", "scripted/"):
+        assert sum(scripted[prefix + k] for k in ("win", "loss", "draw")) == pytest.approx(1.0)
+    assert scripted["scripted/ball_distance"] < out["random/ball_distance"], (scripted, out)
+    with pytest.raises(ValueError, match="opponent must be one of"):
+        evaluate.versus(env, learner.network, params, jax.random.PRNGKey(1), "heuristic")
 
 
 def test_evaluation_and_cross_play_compile_once_per_network_kind():

@@ -16,7 +16,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from swarm_mjx import contact
-from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_bool, check_number, grid_shape, sample_grid
+from swarm_mjx.env import (
+    DISCRETE_CONTROLS,
+    EnvConfig,
+    Init,
+    Snapshot,
+    SwarmEnv,
+    check_bool,
+    check_number,
+    grid_shape,
+    sample_grid,
+)
 from swarm_mjx.scenes import compose
 
 RED_RGBA = (0.9, 0.2, 0.2, 1.0)
@@ -129,6 +139,22 @@ class Soccer(SwarmEnv):
             return rel
         types = jnp.broadcast_to(jnp.eye(3, dtype=rel.dtype), (self.n_agents, 3, 3))  # the same in either frame
         return jnp.concatenate([rel, types], axis=-1)  # [N, 3, 5]
+
+    def scripted_actions(self, obs, behind: float = 0.15) -> jax.Array:
+        """A scripted team's discrete actions [..., N] from observations [..., N, ...]: every agent goes for
+        the ball from behind. It heads for the point ``behind`` m beyond the ball on the line from the
+        opponent's goal through the ball and, once it stands on that line's far side within ``behind`` of
+        it, pushes through the ball toward the goal. Read from the entity observation (ball, opponent's goal,
+        in the agent's own frame, in which it also acts), so it plays either colour."""
+        ball, goal = obs.entities[..., 0, :2], obs.entities[..., 2, :2]  # relative to the agent
+        shot = goal - ball
+        shot = shot / (jnp.linalg.norm(shot, axis=-1, keepdims=True) + 1e-6)
+        along = (ball * shot).sum(-1)  # > 0: the agent is behind the ball (the ball lies between it and the goal)
+        across = jnp.abs(ball[..., 0] * shot[..., 1] - ball[..., 1] * shot[..., 0])
+        lined_up = (along > 0) & (across < behind)
+        target = jnp.where(lined_up[..., None], ball + behind * shot, ball - behind * shot)
+        moves = jnp.asarray(DISCRETE_CONTROLS[1:])  # the four moves; "stay" is never best while chasing
+        return (jnp.argmax(target @ moves.T, axis=-1) + 1).astype(jnp.int32)
 
     def goals(self, snap: Snapshot) -> tuple[jax.Array, jax.Array]:
         """(red scored, blue scored): the ball's centre past a goal line inside the mouth."""

@@ -30,11 +30,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="the folder for the JSON (default: the run folder)")
     args = parser.parse_args()
     if (args.run is None) == (args.pretrained is None):
-        parser.error("give a run folder or --pretrained NAME, not both")
+        parser.error("give exactly one of: a run folder, --pretrained NAME")
+    if args.pretrained is not None and args.out is None:
+        parser.error("--pretrained needs --out (the folder for the JSON)")
     if args.pretrained is not None:
         env, network, params, cfg = pretrained.load(args.pretrained, args.n_agents)
-        if args.out is None:
-            parser.error("--pretrained needs --out (the folder for the JSON)")
     else:
         env, network, params, cfg = restore.load_run(args.run)
     _, learner = restore.build(cfg)

@@ -423,6 +423,72 @@ def report(results: Path, out: Path) -> list[Path]:
     return [*written, out / "table.json", out / "table.md"]
 
 
+VERSUS_KEYS = ("win", "loss", "draw", "reward_per_step")
+
+
+def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -> list[Path]:
+    """Every soccer run of ``results/`` against each of ``evaluate.OPPONENTS`` (uniformly random actions,
+    the scripted team): each seed's final parameters play ``episodes`` greedy episodes as red and as many as
+    blue (``evaluate.versus``, key ``seed``); win, loss and draw rates and the team's reward per step, mean and
+    spread (std) over seeds, beside each opponent's reference game (its team against random play; the same for
+    every seed). Writes ``versus.json`` and ``versus.md`` into ``out``; returns them (none where ``results/``
+    has no soccer run)."""
+    import jax
+
+    from swarm_mjx import evaluate, restore
+
+    rows = []
+    for name, cfg in _runs(results):
+        if cfg.env.scene != "soccer":
+            continue
+        env, network, params, cfg = restore.load_seeds(results / name)
+        row: dict[str, Any] = {"run": name, "seeds": cfg.run.num_seeds, "env_steps": progress(results / name)}
+        row["env_steps"] = row["env_steps"]["env_steps"] if row["env_steps"] else 0
+        for opponent in evaluate.OPPONENTS:
+            games = [
+                evaluate.versus(
+                    env,
+                    network,
+                    jax.tree.map(lambda x, i=i: x[i], params),
+                    jax.random.PRNGKey(seed),
+                    opponent,
+                    episodes,
+                )
+                for i in range(cfg.run.num_seeds)
+            ]
+            row[opponent] = {
+                k: {"mean": float(np.mean([g[k] for g in games])), "std": float(np.std([g[k] for g in games]))}
+                for k in VERSUS_KEYS
+            }
+            row[opponent]["reference"] = {k: games[0][f"{opponent}/{k}"] for k in VERSUS_KEYS}
+        rows.append(row)
+    if not rows:
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / "versus.json", {"episodes_per_colour": episodes, "key": seed, "runs": rows})
+
+    def cell(games: dict) -> str:
+        return " / ".join(f"{games[k]['mean']:.2f} ± {games[k]['std']:.2f}" for k in ("win", "loss"))
+
+    def ref(games: dict) -> str:
+        return " / ".join(f"{games['reference'][k]:.2f}" for k in ("win", "loss"))
+
+    lines = [
+        f"Greedy play, {episodes} episodes as red and {episodes} as blue, win / loss (mean ± std over seeds); "
+        "the reference is the opponent's team against random play.",
+        "",
+        "| run | seeds | env steps | vs random | vs scripted | reference: random vs random | scripted vs random |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['run']} | {r['seeds']} | {r['env_steps']:,} | {cell(r['random'])} | {cell(r['scripted'])} "
+            f"| {ref(r['random'])} | {ref(r['scripted'])} |"
+        )
+    (out / "versus.md").write_text("\n".join(lines) + "\n")
+    return [out / "versus.json", out / "versus.md"]
+
+
 def _size_of(name: str) -> str:
     """A run's figure: ``<scene>-<n>``, the start of its name (labels such as ``sparse-entity-dense`` and tags
     have dashes of their own)."""

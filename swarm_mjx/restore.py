@@ -27,6 +27,12 @@ def template(learner: Learner, num_seeds: int):
 def load_run(run_dir: Path):
     """(env, network, params of seed 0, config) of a run folder's newest readable checkpoint, or of its
     portable one where it holds only that (a campaign's ``results/<run>``)."""
+    env, network, params, cfg = load_seeds(run_dir)
+    return env, network, jax.tree.map(lambda x: x[0], params), cfg
+
+
+def load_seeds(run_dir: Path):
+    """As ``load_run``, with every seed's params (leading axis ``cfg.run.num_seeds``)."""
     run_dir = Path(run_dir)
     cfg = config.read(run_dir / "config.json")
     env, learner = build(cfg)
@@ -36,4 +42,4 @@ def load_run(run_dir: Path):
     else:
         with runs.Checkpoints(run_dir) as ckpt:
             state, _ = ckpt.restore_newest(zeros)
-    return env, learner.network, jax.tree.map(lambda x: x[0], state.params), cfg
+    return env, learner.network, state.params, cfg

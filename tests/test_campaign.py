@@ -152,3 +152,48 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
     assert campaign.head_start(tmp_path / "elsewhere", saved) is None  # an earlier size not at hand: unknown
     with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})
+
+
+def test_versus_report_scores_every_seed_of_each_soccer_run(tmp_path):
+    """The report's soccer table: each seed's parameters against random and scripted play, mean over seeds
+    as the games played one seed at a time give it; runs of other scenes are left out."""
+    import dataclasses
+
+    import jax
+
+    from swarm_mjx import config, evaluate
+
+    results, name = tmp_path / "results", "soccer-4-sparse"
+    cfg = config.preset("ppo", "smoke")
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, num_seeds=2))
+    assert cfg.env.scene == "soccer"
+    env, learner = restore.build(cfg)
+    init = jax.jit(learner.init)
+    state = jax.tree.map(lambda *x: np.stack(x), *(init(jax.random.PRNGKey(s)) for s in (3, 4)))  # seeds differ
+    (results / name).mkdir(parents=True)
+    config.write(results / name / "config.json", cfg)
+    runs.save_portable(results / name / runs.PORTABLE, learner.portable(state), {"update": 1, "env_steps": 64})
+    assert campaign.versus_report(tmp_path / "nothing", tmp_path / "out") == []  # no soccer run: no table
+
+    json_path, md_path = campaign.versus_report(results, tmp_path / "out", episodes=3)
+    (row,) = runs.read_json(json_path)["runs"]
+    assert row["run"] == name and row["seeds"] == 2 and row["env_steps"] == 64
+    for opponent in evaluate.OPPONENTS:
+        games = [
+            evaluate.versus(
+                env,
+                learner.network,
+                jax.tree.map(lambda x, i=i: x[i], state.params),
+                jax.random.PRNGKey(7),
+                opponent,
+                3,
+            )
+            for i in range(2)
+        ]
+        assert games[0]["reward_per_step"] != games[1]["reward_per_step"]  # so the seeds are told apart
+        for k in campaign.VERSUS_KEYS:
+            assert row[opponent][k]["mean"] == pytest.approx(np.mean([g[k] for g in games]))
+            assert row[opponent]["reference"][k] == pytest.approx(games[0][f"{opponent}/{k}"])
+    assert name in md_path.read_text()
+    with pytest.raises(SystemExit):
+        _cli()(["--status", "--versus", "3"])  # --versus belongs to --report

@@ -4,6 +4,7 @@ python train/campaign.py --budget 540 --manifest train/campaign-ladder.json --bu
 python train/campaign.py --unpack bundle-20261215T220000Z.tar.gz                              # on the CPU
 python train/campaign.py --status --manifest train/campaign.json                              # what is left
 python train/campaign.py --report                              # figures and tables into docs/results/campaign/
+python train/campaign.py --report --versus 64         # and each soccer run against random and scripted play
 
 A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
 wall clock and writes one bundle (at most 16 MiB) into --bundle-out; --unpack puts a bundle into results/
@@ -33,13 +34,21 @@ def main(argv=None) -> int:
     p.add_argument("--bundle-out", type=Path, default=Path("."), help="where --budget writes its bundle ($OUT)")
     p.add_argument("--work", type=Path, default=None, help="run folders while training (default: a temp folder)")
     p.add_argument("--report-out", type=Path, default=Path("docs/results/campaign"))
+    p.add_argument(
+        "--versus", type=int, metavar="EPISODES", help="with --report: soccer runs against random and scripted play"
+    )
     args = p.parse_args(argv)
+    if args.versus is not None and (not args.report or args.versus < 1):
+        p.error("--versus EPISODES needs --report and EPISODES >= 1")
     try:
         if args.unpack:
             for bundle in args.unpack:
                 campaign.unpack(bundle, args.results)
         elif args.report:
-            for path in campaign.report(args.results, args.report_out):
+            written = campaign.report(args.results, args.report_out)
+            if args.versus is not None:
+                written += campaign.versus_report(args.results, args.report_out, args.versus)
+            for path in written:
                 print(f"wrote {path}")
         else:
             entries = campaign.load_manifest(args.manifest)

@@ -101,8 +101,9 @@ def _cost(fn, *args) -> tuple[float, float]:
     return float(cost.get("flops", float("nan"))), float(cost.get("bytes accessed", float("nan")))
 
 
-def _timed(fn, *args, repeat: int = 1):
-    out = jax.block_until_ready(fn(*args))  # compile and warm
+def _timed(fn, *args, repeat: int = 1, warm: bool = False):
+    """(output, seconds per call) of ``fn(*args)``; first a call that compiles and warms, unless ``warm``."""
+    out = None if warm else jax.block_until_ready(fn(*args))
     t0 = time.perf_counter()
     for _ in range(repeat):
         out = jax.block_until_ready(fn(*args))
@@ -145,8 +146,7 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args, parti
         state, _ = jax.block_until_ready(tr.update(state))
         compile_s = time.perf_counter() - t0
         stage("update compiled and run")
-        state, dt = _timed(lambda s: tr.update(s)[0], state)
-        _, m = tr.update(state)
+        (state, m), dt = _timed(tr.update, state, warm=True)  # compiled and run once already
         steps = cfg.steps_per_update * args.updates
         row = {
             "scene": scene,

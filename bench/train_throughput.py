@@ -29,6 +29,7 @@ import argparse
 import contextlib
 import importlib
 import json
+import re
 import time
 from datetime import date
 from pathlib import Path
@@ -110,10 +111,8 @@ def _timed(fn, *args, repeat: int = 1, warm: bool = False):
     return out, (time.perf_counter() - t0) / repeat
 
 
-def measure(scene: str, attention: str, setting: str, num_envs: int, args, partial=None) -> dict:
-    """One row. ``partial(row)``, if given, receives the row as soon as the throughput is timed (before the
-    cost analysis and the phase split, which compile programs of their own), and ``args.analysis=False``
-    skips those (their columns NaN): a call cut short still returns the throughput."""
+def _build(scene: str, attention: str, setting: str, num_envs: int, args):
+    """(env, PPOConfig, network, sort) of one row: ``sort`` traces sparsemax with the sort-based threshold."""
     opts = dict(SETTINGS[setting])
     sort = opts.pop("sort", False)
     fraction = opts.pop("final_value_fraction")
@@ -132,6 +131,39 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args, parti
         net = MLPPolicy()
     else:
         net = make_network(attention, env.num_actions, multi_relational=env.num_teams > 1, **opts)
+    return env, cfg, net, sort
+
+
+GRAPH_OPS = ("while", "reduce", "dot_general", "sort", "case", "custom_call")
+
+
+def graph(scene: str, attention: str, setting: str, num_envs: int, args) -> dict:
+    """One row's update as traced, not compiled: StableHLO op counts of the lowered update (all ops, and
+    ``GRAPH_OPS``) and the seconds tracing and lowering took. Compares the size of the program each setting
+    hands XLA on any machine; what XLA's GPU backend then makes of it (fusions, autotuning) it does not say."""
+    env, cfg, net, sort = _build(scene, attention, setting, num_envs, args)
+    t0 = time.perf_counter()
+    with sparsemax_sorted(sort):
+        tr = ppo.make_train(cfg, env, net, updates_per_call=args.updates)
+        text = jax.jit(tr.update).lower(jax.eval_shape(tr.init, jax.random.PRNGKey(0))).as_text()
+    ops = re.findall(r"= \"?stablehlo\.([a-z_]+)", text)
+    return {
+        "scene": scene,
+        "attention": attention,
+        "setting": setting,
+        "num_envs": num_envs,
+        "ops": len(ops),
+        **{name: ops.count(name) for name in GRAPH_OPS},
+        "lower_s": time.perf_counter() - t0,
+    }
+
+
+def measure(scene: str, attention: str, setting: str, num_envs: int, args, partial=None) -> dict:
+    """One row. ``partial(row)``, if given, receives the row as soon as the throughput is timed (before the
+    cost analysis and the phase split, which compile programs of their own), and ``args.analysis=False``
+    skips those (their columns NaN): a call cut short still returns the throughput."""
+    env, cfg, net, sort = _build(scene, attention, setting, num_envs, args)
+    fraction = cfg.final_value_fraction
     t_row = time.perf_counter()
 
     def stage(name: str) -> None:
@@ -226,6 +258,11 @@ def main() -> None:
         help="the FLOP/bytes cost analysis and the phase split after the timing (they compile programs of their "
         "own: minutes on a GPU); each row is saved, marked partial, as soon as its throughput is timed",
     )
+    p.add_argument(
+        "--graph-only",
+        action="store_true",
+        help="no compile, no timing: each row's lowered update, its StableHLO op counts (cheap on a CPU)",
+    )
     p.add_argument("--out", type=Path, default=Path("bench/results/train_throughput.json"))
     args = p.parse_args()
     for a in args.attentions:
@@ -242,6 +279,16 @@ def main() -> None:
     if args.peer:
         grid += [("coverage", "mlp", "fast", b) for b in args.num_envs]
     rows = []
+    if args.graph_only:
+        print(f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'ops':>6s} " + " ".join(GRAPH_OPS))
+        for scene, att, setting, b in grid:
+            rows.append(graph(scene, att, setting, b, args))
+            counts = " ".join(f"{rows[-1][k]:{len(k)}d}" for k in GRAPH_OPS)
+            print(f"{scene:9s} {att:9s} {setting:13s} {b:5d} {rows[-1]['ops']:6d} {counts}", flush=True)
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+        print(f"wrote {args.out}")
+        return
     print(
         f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'env st/s':>9s} {'GFLOP/st':>8s} "
         f"{'TFLOP/s':>7s} {'MB/st':>6s} {'TB/s':>5s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"

@@ -279,25 +279,24 @@ def main() -> None:
     if args.peer:
         grid += [("coverage", "mlp", "fast", b) for b in args.num_envs]
     rows = []
+
+    def save(extra=()) -> None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"meta": meta, "rows": [*rows, *extra]}, indent=1))
+
     if args.graph_only:
         print(f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'ops':>6s} " + " ".join(GRAPH_OPS))
         for scene, att, setting, b in grid:
             rows.append(graph(scene, att, setting, b, args))
             counts = " ".join(f"{rows[-1][k]:{len(k)}d}" for k in GRAPH_OPS)
             print(f"{scene:9s} {att:9s} {setting:13s} {b:5d} {rows[-1]['ops']:6d} {counts}", flush=True)
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+            save()
         print(f"wrote {args.out}")
         return
     print(
         f"{'scene':9s} {'attention':9s} {'setting':13s} {'B':>5s} {'env st/s':>9s} {'GFLOP/st':>8s} "
         f"{'TFLOP/s':>7s} {'MB/st':>6s} {'TB/s':>5s} {'rollout':>7s} {'gae':>6s} {'epochs':>7s} {'compile':>7s}"
     )
-
-    def save(extra=()) -> None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"meta": meta, "rows": [*rows, *extra]}, indent=1))
-
     for scene, att, setting, b in grid:
         try:
             r = measure(scene, att, setting, b, args, partial=lambda row: save([row]))

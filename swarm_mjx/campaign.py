@@ -442,8 +442,8 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
         if cfg.env.scene != "soccer":
             continue
         env, network, params, cfg = restore.load_seeds(results / name)
-        row: dict[str, Any] = {"run": name, "seeds": cfg.run.num_seeds, "env_steps": progress(results / name)}
-        row["env_steps"] = row["env_steps"]["env_steps"] if row["env_steps"] else 0
+        meta = progress(results / name) or {"env_steps": 0}
+        row: dict[str, Any] = {"run": name, "seeds": cfg.run.num_seeds, "env_steps": meta["env_steps"]}
         for opponent in evaluate.OPPONENTS:
             games = [
                 evaluate.versus(

@@ -28,16 +28,18 @@ TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 Q="--no-peer --no-phases --no-analysis --num-envs 4096"
 if [ "$PART" = 1 ]; then
-  step cov_main "${MAIN_S:-200}" $TT --scenes coverage --attentions sparse --settings main $Q --out "$OUT/tt_cov_main.json"
+  step cov_main "${MAIN_S:-200}" $TT --scenes coverage --attentions sparse --settings main $Q \
+    --out "$OUT/tt_cov_main.json"
   if ! grep -q "update compiled" "$OUT/cov_main.log"; then
     # The update did not compile within the limit: try once more with XLA's GPU autotuning off (a suspect for
-    # the "Very slow compile" of 2026-12-19), and keep it off for the rest of the call (said in every log).
+    # the "Very slow compile" of 2026-12-19), and keep it off for the rest of the call (written to xla_flags.txt).
     export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0"
     echo "XLA_FLAGS=$XLA_FLAGS from here on" | tee "$OUT/xla_flags.txt"
     step cov_main_noautotune 150 $TT --scenes coverage --attentions sparse --settings main $Q \
       --out "$OUT/tt_cov_main_noautotune.json"
   fi
-  step cov_fast "${FAST_S:-240}" $TT --scenes coverage --attentions sparse --settings fast $Q --out "$OUT/tt_cov_fast.json"
+  step cov_fast "${FAST_S:-240}" $TT --scenes coverage --attentions sparse --settings fast $Q \
+    --out "$OUT/tt_cov_fast.json"
   for lever in +pairwise +remat +fold +one-forward fast-noremat; do
     step "cov_${lever#+}" 150 $TT --scenes coverage --attentions sparse --settings "$lever" $Q \
       --out "$OUT/tt_cov_${lever#+}.json"

@@ -23,6 +23,7 @@ step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and th
   [ "$lim" -gt 30 ] || { echo "skipped $name (no time left)"; return; }
   echo "== $name (limit ${lim}s)"
   timeout -s TERM "$lim" "$@" 2>&1 | grep -v -i warp | tee "$OUT/$name.log"
+  echo "${PIPESTATUS[0]}" >"$OUT/$name.rc"  # 124: cut at its limit
 }
 TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
@@ -30,7 +31,12 @@ Q="--no-peer --no-phases --no-analysis --num-envs 4096"
 if [ "$PART" = 1 ]; then
   step cov_main "${MAIN_S:-200}" $TT --scenes coverage --attentions sparse --settings main $Q \
     --out "$OUT/tt_cov_main.json"
-  if ! grep -q "update compiled" "$OUT/cov_main.log"; then
+  if grep -q -i "RESOURCE_EXHAUSTED\|out of memory" "$OUT/cov_main.log"; then
+    # main's update does not fit this card at 4096 envs (XLA-CPU asked 85.7 GB for it, an H100 has 78 GiB):
+    # main and fast at 2048 envs, for the ratio at one size, before fast at 4096.
+    step cov_main_2048 150 $TT --scenes coverage --attentions sparse --settings main fast --no-peer --no-phases \
+      --no-analysis --num-envs 2048 --out "$OUT/tt_cov_2048.json"
+  elif [ "$(cat "$OUT/cov_main.rc" 2>/dev/null)" = 124 ]; then
     # The update did not compile within the limit: try once more with XLA's GPU autotuning off (a suspect for
     # the "Very slow compile" of 2026-12-19), and keep it off for the rest of the call (written to xla_flags.txt).
     export XLA_FLAGS="${XLA_FLAGS:-} --xla_gpu_autotune_level=0"

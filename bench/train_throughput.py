@@ -19,7 +19,8 @@ analysis after the timing compiles programs of its own and can take minutes (``-
 Speed settings (``--settings``), the network and PPO options each names (``SETTINGS``):
   main:   the code as it was before the speed work (unfolded entity attention, sorted sparsemax, no
           remat, a second forward per rollout step for the final observations);
-  fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations;
+  fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
+          the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``, not a default);
   one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
 """
 
@@ -56,6 +57,7 @@ SETTINGS: dict[str, dict] = {
     "+remat": {**_MAIN, "remat": True},
     "+one-forward": {**_MAIN, "final_value_fraction": 0.125},
     "fast-noremat": {**_FAST, "remat": False},
+    "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
 }
 SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
 FORWARD_BATCH = 256

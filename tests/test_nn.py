@@ -540,3 +540,91 @@ def test_bfloat16_network_keeps_float32_parameters_and_outputs() -> None:
     ref = make_network("sparse", multi_relational=True, hidden=32, qkv_dim=32)
     logits_32, _, _ = jax.jit(ref.apply)(params, obs)
     np.testing.assert_allclose(logits, logits_32, atol=0.05 * float(jnp.abs(logits_32).max()) + 1e-4)
+
+
+def _mlp_case(rng, shape, d: int, k: int):
+    x = rng.standard_normal((*shape, d)).astype(np.float32)
+    x.reshape(-1, d)[:3] = 0.0
+    w1, b1, w2 = (rng.standard_normal(s).astype(np.float32) for s in ((d, k), (k,), (k,)))
+    b1[:2] = 0.0  # with x = 0 above: pre-activations exactly at the kink
+    return x, w1, b1, w2
+
+
+@pytest.mark.parametrize(("d", "k", "shape"), [(1, 16, (3, 5, 7)), (2, 64, (2, 30, 30)), (2, 10, (5,))])
+def test_pallas_normaliser_mlp_matches_the_xla_one(d: int, k: int, shape: tuple) -> None:
+    """``relu_mlp_pallas`` (interpret mode) against ``relu_mlp``: values and gradients, with element counts
+    that are not a multiple of the kernel's block, a hidden width that is not a power of two and units at
+    their kink; under a vmap over envs (weights shared) and over seeds (weights batched too)."""
+    from swarm_mjx.nn.attention import relu_mlp
+    from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas
+
+    rng = np.random.default_rng(90 + d + k)
+    x, w1, b1, w2 = _mlp_case(rng, shape, d, k)
+    g = rng.standard_normal(shape).astype(np.float32)
+    out, vjp = jax.vjp(relu_mlp_pallas, x, w1, b1, w2)
+    out_ref, vjp_ref = jax.vjp(relu_mlp, x, w1, b1, w2)
+    assert out.shape == out_ref.shape and out.dtype == out_ref.dtype
+    np.testing.assert_allclose(out, out_ref, rtol=1e-5, atol=1e-5)
+    for a, b in zip(vjp(g), vjp_ref(g), strict=True):
+        assert a.shape == b.shape and a.dtype == b.dtype
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+    def loss(mlp):
+        def f(w1, b1, w2, xs):
+            return jnp.sum(jnp.sin(jax.vmap(lambda xe: mlp(xe, w1, b1, w2))(xs)))
+
+        return jax.jit(jax.grad(f, argnums=(0, 1, 2, 3)))
+
+    envs = np.stack([x, -x, 0.5 * x])
+    for a, b in zip(loss(relu_mlp_pallas)(w1, b1, w2, envs), loss(relu_mlp)(w1, b1, w2, envs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+    seeds = [np.stack([w, 0.5 * w]) for w in (w1, b1, w2)]
+    got = jax.vmap(loss(relu_mlp_pallas))(*seeds, np.stack([envs, -envs]))
+    want = jax.vmap(loss(relu_mlp))(*seeds, np.stack([envs, -envs]))
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+
+def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
+    """``normaliser_kernel="pallas"`` is the same network (parameters, outputs, gradients) as "xla", an unknown
+    kernel is refused, and the compiled path lowers through Pallas's Triton backend, its batch folded into one
+    grid axis (no GPU needed to lower)."""
+    from swarm_mjx.nn.mlp_pallas import BLOCK, relu_mlp_pallas
+
+    fast, ref = _fast_and_reference("sparse", True, normaliser_kernel="pallas")
+    obs = stack_obs([random_obs(70 + i, 6, 9, two_teams=True) for i in range(2)])
+    one = jax.tree.map(lambda x: x[0], obs)
+    params = ref.init(jax.random.key(71), one)
+    assert jax.tree.structure(fast.init(jax.random.key(71), one)) == jax.tree.structure(params)
+
+    def loss_and_grad(net):
+        def loss(p):
+            logits, value, _ = jax.vmap(net.apply, in_axes=(None, 0))(p, obs)
+            return jnp.mean(jax.nn.log_softmax(logits)[..., 0]) + jnp.mean(value**2), (logits, value)
+
+        return jax.jit(jax.value_and_grad(loss, has_aux=True))(params)
+
+    (_, out_fast), g_fast = loss_and_grad(fast)
+    (_, out_ref), g_ref = loss_and_grad(ref)
+    for a, b in zip(out_fast, out_ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
+    scale = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(g_ref))
+    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_ref), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-5 * scale)
+    with pytest.raises(ValueError, match="unknown normaliser_kernel 'triton'; valid: xla, pallas"):
+        make_network("sparse", normaliser_kernel="triton")
+    with pytest.raises(ValueError, match=r"expects x \[..., d\], w1 \[d, K\]"):
+        relu_mlp_pallas(jnp.zeros((4, 3)), jnp.zeros((2, 8)), jnp.zeros(8), jnp.zeros(8))
+
+    w1, b1, w2 = jnp.zeros((2, 64)), jnp.zeros(64), jnp.zeros(64)
+    xs = jnp.zeros((16, 4, 30, 30, 2))  # 3600 elements per env: 29 blocks
+
+    def grad(w1, xs):
+        def loss(w):
+            return jnp.sum(jax.vmap(lambda x: relu_mlp_pallas(x, w, b1, w2, interpret=False) ** 2)(xs))
+
+        return jax.grad(loss)(w1)
+
+    text = jax.jit(grad).trace(w1, xs).lower(lowering_platforms=("cuda",)).as_text()
+    blocks = 16 * -(-3600 // BLOCK)
+    assert text.count("__gpu$xla.gpu.triton") == 2 and text.count(f"grid_x = {blocks} : i32, grid_y = 1") == 2

@@ -3,9 +3,10 @@
 # wanted first, each step cut to the time left of TOTAL_S (a call may run 600 s). Results land in $OUT as
 # they come; each throughput row is saved (marked partial) as soon as it is timed.
 #   PART=1: coverage-30 sparse at 4096 envs, throughput only (--no-analysis): "main" (the code measured on
-#           2026-12-15), then "fast" (every exact lever), then each lever alone, to find which one makes the
-#           GPU compile slow (2026-12-19, H200: no row of "fast" came back within 190 s, and XLA printed "Very
-#           slow compile" for two input_reduce_fusion modules); then bf16, soccer, dense, the MLP peer.
+#           2026-12-15), then "fast" (every exact lever), "fast-pallas" (and the normaliser's MLPs as Pallas
+#           kernels), then each lever alone, to find which one makes the GPU compile slow (2026-12-19, H200: no
+#           row of "fast" came back within 190 s, and XLA printed "Very slow compile" for two
+#           input_reduce_fusion modules); then bf16, soccer, dense, the MLP peer.
 #   PART=2: the cost analysis and phase split of main and fast; the Pallas assignment kernel (#19);
 #           formation; 1024 envs; minibatch count; sparsemax; XLA command buffers.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
@@ -46,6 +47,9 @@ if [ "$PART" = 1 ]; then
   fi
   step cov_fast "${FAST_S:-240}" $TT --scenes coverage --attentions sparse --settings fast $Q \
     --out "$OUT/tt_cov_fast.json"
+  # The adaptive normaliser's MLPs as fused Pallas (Triton) kernels on top of fast (new 2026-12-20).
+  step cov_fast_pallas 150 $TT --scenes coverage --attentions sparse --settings fast-pallas $Q \
+    --out "$OUT/tt_cov_fast_pallas.json"
   for lever in +pairwise +remat +fold +one-forward fast-noremat; do
     step "cov_${lever#+}" 150 $TT --scenes coverage --attentions sparse --settings "$lever" $Q \
       --out "$OUT/tt_cov_${lever#+}.json"

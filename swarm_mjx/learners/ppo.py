@@ -39,6 +39,11 @@ class GNNConfig:
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
     communication graph, which is where the paper puts its sparse attention)."""
 
+    normaliser_kernel: Literal["xla", "pallas"] = "xla"
+    """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops) or "pallas" (one fused Pallas kernel per
+    pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU). The same
+    network and values; a matter of speed (docs/BENCHMARKS.md)."""
+
     @property
     def has_adaptive_normaliser(self) -> bool:
         """Whether either attention uses the paper's adaptive normaliser (what ``sparse_init`` and the
@@ -73,6 +78,7 @@ class GNNConfig:
             hidden=self.hidden,
             sparse_pool=self.sparse_pool,
             sparse_init=self.sparse_init,
+            normaliser_kernel=self.normaliser_kernel,
             entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
         )

@@ -2,6 +2,7 @@
 
 from swarm_mjx.nn.attention import (
     ATTENTIONS,
+    KERNELS,
     POOLS,
     SPARSE_INITS,
     AdaptiveSparsemax,
@@ -9,6 +10,7 @@ from swarm_mjx.nn.attention import (
     RelationalAttention,
     ScalarMLP,
     check_attention,
+    check_kernel,
     check_pool,
     check_sparse_init,
     relation_masks,
@@ -18,6 +20,7 @@ from swarm_mjx.nn.sparsemax import masked_softmax, sparsemax
 
 __all__ = [
     "ATTENTIONS",
+    "KERNELS",
     "MLP",
     "POOLS",
     "SPARSE_INITS",
@@ -28,6 +31,7 @@ __all__ = [
     "SwarmGNN",
     "attention_sparsity",
     "check_attention",
+    "check_kernel",
     "check_pool",
     "check_sparse_init",
     "make_network",

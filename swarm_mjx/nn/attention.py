@@ -28,9 +28,11 @@ __all__ = [
     "AdaptiveSparsemax",
     "MultiHeadAttention",
     "RelationalAttention",
+    "KERNELS",
     "SPARSE_INITS",
     "ScalarMLP",
     "check_attention",
+    "check_kernel",
     "check_pool",
     "check_sparse_init",
     "relation_masks",
@@ -39,6 +41,7 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
+KERNELS: tuple[str, ...] = ("xla", "pallas")
 SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
 
@@ -54,6 +57,13 @@ def check_pool(pool: str) -> str:
     if pool not in POOLS:
         raise ValueError(f"unknown sparse_pool {pool!r}; valid: {', '.join(POOLS)}")
     return pool
+
+
+def check_kernel(kernel: str) -> str:
+    """Return ``kernel`` if it names a way to run the normaliser's MLPs, else a ValueError listing them."""
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown normaliser_kernel {kernel!r}; valid: {', '.join(KERNELS)}")
+    return kernel
 
 
 def check_sparse_init(init: str) -> str:
@@ -128,6 +138,9 @@ class ScalarMLP(nn.Module):
     """Multiplies the output layer's initial weights: small values start the MLP near its skip term."""
     remat: bool = False
     """Recompute the hidden layer in the backward pass instead of storing it (``relu_mlp``)."""
+    kernel: str = "xla"
+    """"xla": the jnp form above (``remat`` picks its backward); "pallas": ``mlp_pallas.relu_mlp_pallas``, one
+    fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU). Same values."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -146,7 +159,13 @@ class ScalarMLP(nn.Module):
         # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
         # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
         # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
-        out = (relu_mlp if self.remat else _relu_mlp)(x, w1, b1, w2[:, 0])[..., None] + b2
+        if check_kernel(self.kernel) == "pallas":
+            from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
+
+            mlp = relu_mlp_pallas
+        else:
+            mlp = relu_mlp if self.remat else _relu_mlp
+        out = mlp(x, w1, b1, w2[:, 0])[..., None] + b2
         if self.skip:
             raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
             slope = nn.softplus(raw)
@@ -187,6 +206,8 @@ class AdaptiveSparsemax(nn.Module):
     start: str = "paper"
     """"paper" or "sparsemax": start as plain sparsemax (a variant; see above). Needs ``strict``.
     (Not named ``init``: that is flax's ``Module.init``.)"""
+    kernel: str = "xla"
+    """How the MLPs run: "xla" or "pallas" (``ScalarMLP.kernel``; same values)."""
 
     def setup(self) -> None:
         check_pool(self.pool)
@@ -194,9 +215,10 @@ class AdaptiveSparsemax(nn.Module):
             raise ValueError("start='sparsemax' needs strict=True: G starts as its skip term, which strict adds")
         h1, h2, h_psi = self.hidden
         start = {"out_scale": 0.01, "skip_init": 1.0} if self.start == "sparsemax" else {}
-        self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict, remat=self.remat, **start)
-        self.phi2 = ScalarMLP(h2, remat=self.remat, **start)
-        self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict, remat=self.remat, **start)
+        run = {"remat": self.remat, "kernel": check_kernel(self.kernel)}
+        self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict, **run, **start)
+        self.phi2 = ScalarMLP(h2, **run, **start)
+        self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict, **run, **start)
         init = nn.initializers.constant(_softplus_inverse(self.gamma_init))
         self.gamma_raw = self.param("gamma_raw", init, ())
 
@@ -253,6 +275,8 @@ class MultiHeadAttention(nn.Module):
     """For ``attention="sparse"``: ``AdaptiveSparsemax.pool``."""
     sparse_init: str = "paper"
     """For ``attention="sparse"``: ``AdaptiveSparsemax.start``."""
+    normaliser_kernel: str = "xla"
+    """For ``attention="sparse"``: ``AdaptiveSparsemax.kernel``."""
 
     @nn.compact
     def __call__(
@@ -308,9 +332,13 @@ class MultiHeadAttention(nn.Module):
             return masked_softmax(logits, mask)
         if self.attention == "sparsemax":
             return sparsemax(logits, mask)
-        return AdaptiveSparsemax(pool=self.sparse_pool, remat=self.remat, start=self.sparse_init, name="normaliser")(
-            logits, mask
-        )
+        return AdaptiveSparsemax(
+            pool=self.sparse_pool,
+            remat=self.remat,
+            start=self.sparse_init,
+            kernel=self.normaliser_kernel,
+            name="normaliser",
+        )(logits, mask)
 
 
 class _Kernel(nn.Module):
@@ -353,6 +381,7 @@ class RelationalAttention(nn.Module):
     remat: bool = True
     sparse_pool: str = "sum"
     sparse_init: str = "paper"
+    normaliser_kernel: str = "xla"
 
     @nn.compact
     def __call__(self, h: jax.Array, adjacency: jax.Array, team: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -369,6 +398,7 @@ class RelationalAttention(nn.Module):
                 remat=self.remat,
                 sparse_pool=self.sparse_pool,
                 sparse_init=self.sparse_init,
+                normaliser_kernel=self.normaliser_kernel,
                 name=f"relation_{r}",
             )
             out, w = att(h, h, masks[r])

@@ -25,6 +25,7 @@ from swarm_mjx.nn.attention import (
     MultiHeadAttention,
     RelationalAttention,
     check_attention,
+    check_kernel,
     check_pool,
     check_sparse_init,
     relation_masks,
@@ -74,6 +75,8 @@ class SwarmGNN(nn.Module):
         entity encodings to keys and values (``MultiHeadAttention.fold``): the same function, about a
         third of the forward FLOPs at coverage-30.
       remat: recompute the adaptive normaliser's hidden layers in the backward pass (same gradients).
+      normaliser_kernel: how the adaptive normaliser's MLPs run: "xla" (jnp; ``remat`` picks the backward) or
+        "pallas" (one fused Pallas kernel per pass, always recomputing; ``ScalarMLP.kernel``). Same values.
       entity_attention: the agent-to-entity attention's normaliser; None: the same as ``attention`` (the
         paper names sparse attention for the communication graph only; "dense" makes the three networks
         differ in the graph alone).
@@ -94,6 +97,7 @@ class SwarmGNN(nn.Module):
     num_hops: int = 2
     fold_entity_attention: bool = True
     remat: bool = True
+    normaliser_kernel: str = "xla"
     entity_attention: str | None = None
     sparse_pool: str = "sum"
     sparse_init: str = "paper"
@@ -126,6 +130,7 @@ class SwarmGNN(nn.Module):
         check_attention(self.attention)
         check_pool(self.sparse_pool)
         check_sparse_init(self.sparse_init)
+        check_kernel(self.normaliser_kernel)
         entity_normaliser = check_attention(self.entity_attention or self.attention)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
@@ -148,6 +153,7 @@ class SwarmGNN(nn.Module):
             remat=self.remat,
             sparse_pool=self.sparse_pool,
             sparse_init=self.sparse_init,
+            normaliser_kernel=self.normaliser_kernel,
             name="entity_attention",
         )
         e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
@@ -163,6 +169,7 @@ class SwarmGNN(nn.Module):
             remat=self.remat,
             sparse_pool=self.sparse_pool,
             sparse_init=self.sparse_init,
+            normaliser_kernel=self.normaliser_kernel,
             name="message_attention",
         )
         update = MLP(width, dtype=dt, name="f_mp2")
@@ -211,6 +218,7 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
     check_attention(attention)
     check_pool(kw.get("sparse_pool", "sum"))
     check_sparse_init(kw.get("sparse_init", "paper"))
+    check_kernel(kw.get("normaliser_kernel", "xla"))
     if kw.get("entity_attention") is not None:
         check_attention(kw["entity_attention"])
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}

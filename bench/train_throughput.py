@@ -20,7 +20,8 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
   main:   the code as it was before the speed work (unfolded entity attention, sorted sparsemax, no
           remat, a second forward per rollout step for the final observations);
   fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
-          the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``, not a default);
+          the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``: the default on
+          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-bf16``: both;
   one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
 """
 
@@ -58,6 +59,7 @@ SETTINGS: dict[str, dict] = {
     "+one-forward": {**_MAIN, "final_value_fraction": 0.125},
     "fast-noremat": {**_FAST, "remat": False},
     "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
+    "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
 }
 SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
 FORWARD_BATCH = 256

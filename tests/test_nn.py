@@ -613,6 +613,15 @@ def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
         np.testing.assert_allclose(a, b, atol=1e-5 * scale)
     with pytest.raises(ValueError, match="unknown normaliser_kernel 'triton'; valid: xla, pallas"):
         make_network("sparse", normaliser_kernel="triton")
+    # The config's "auto" (the default) is the XLA form on this CPU; a named kernel is kept; the label (run
+    # folders, cross-play) does not change with it: it is the same network.
+    import swarm_mjx
+    from swarm_mjx.learners.ppo import GNNConfig
+
+    env = swarm_mjx.make("coverage", n_agents=3)
+    assert jax.default_backend() == "cpu" and GNNConfig().build(env).normaliser_kernel == "xla"
+    assert GNNConfig(normaliser_kernel="pallas").build(env).normaliser_kernel == "pallas"
+    assert GNNConfig(normaliser_kernel="pallas").label == GNNConfig().label == "sparse"
     with pytest.raises(ValueError, match=r"expects x \[..., d\], w1 \[d, K\]"):
         relu_mlp_pallas(jnp.zeros((4, 3)), jnp.zeros((2, 8)), jnp.zeros(8), jnp.zeros(8))
 

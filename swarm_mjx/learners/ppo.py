@@ -6,6 +6,7 @@ import dataclasses
 import functools
 from typing import Literal
 
+import jax
 import jax.numpy as jnp
 
 from swarm_mjx import ppo, sharding
@@ -39,10 +40,13 @@ class GNNConfig:
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
     communication graph, which is where the paper puts its sparse attention)."""
 
-    normaliser_kernel: Literal["xla", "pallas"] = "xla"
+    normaliser_kernel: Literal["auto", "xla", "pallas"] = "auto"
     """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops) or "pallas" (one fused Pallas kernel per
     pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU). The same
-    network and values; a matter of speed (docs/BENCHMARKS.md)."""
+    network and values; a matter of speed. "auto": "pallas" where JAX runs on one GPU (on an H200, coverage-30
+    sparse: 20.9k env steps/s, compiled in 40 s, where the XLA form spent minutes in XLA's autotuning of its
+    reductions; docs/BENCHMARKS.md, 2026-12-20), else "xla" (on a CPU Pallas only interprets; over several
+    GPUs the kernel's sharding is not measured)."""
 
     @property
     def has_adaptive_normaliser(self) -> bool:
@@ -64,6 +68,12 @@ class GNNConfig:
             label += f"-init-{self.sparse_init}"
         return label
 
+    def kernel(self) -> str:
+        """``normaliser_kernel`` with "auto" resolved for the backend JAX runs on now."""
+        if self.normaliser_kernel != "auto":
+            return self.normaliser_kernel
+        return "pallas" if jax.default_backend() == "gpu" and jax.device_count() == 1 else "xla"
+
     def validate(self) -> None:
         check_positive(self, ("hidden",))
 
@@ -78,7 +88,7 @@ class GNNConfig:
             hidden=self.hidden,
             sparse_pool=self.sparse_pool,
             sparse_init=self.sparse_init,
-            normaliser_kernel=self.normaliser_kernel,
+            normaliser_kernel=self.kernel(),
             entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
         )

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# GPU session script after the H200 calls of 2026-12-20 (docs/BENCHMARKS.md, "On an H200 (2026-12-20)"): the
+# XLA form of the adaptive normaliser spends minutes in XLA's autotuning and `main` no longer compiles within a
+# row's time, so every sparse row here uses the Pallas normaliser (`fast-pallas`, the default on one GPU now).
+# One call, most wanted first, each step cut to the time left of TOTAL_S (a call may run 600 s). Each step's
+# log and JSON land in a work folder that is packed into ONE tar in $OUT after every step: a call returns at
+# most 8 files, and on 2026-12-20 the JSON files of a 12-file $OUT did not come back.
+#   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas, the same in bfloat16,
+#           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer.
+#   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel;
+#           formation-20; 1024 envs; 8 minibatches; `main` once more with its own long limit.
+# JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
+# machine loads what an earlier one compiled.
+set -u
+OUT=${OUT:-bench/results/session}
+TOTAL_S=${TOTAL_S:-560}
+PART=${PART:-1}
+W=$(mktemp -d)
+mkdir -p "$OUT"
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax-cache}
+T0=$SECONDS
+left() { local l=$((TOTAL_S - 10 - (SECONDS - T0))); echo $((l < $1 ? l : $1)); }
+step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and the time left, then pack $W
+  local name=$1 lim; lim=$(left "$2"); shift 2
+  [ "$lim" -gt 30 ] || { echo "skipped $name (no time left)"; return; }
+  echo "== $name (limit ${lim}s)"
+  timeout -s TERM "$lim" "$@" 2>&1 | grep -v -i warp | tee "$W/$name.log"
+  echo "${PIPESTATUS[0]}" >"$W/$name.rc"  # 124: cut at its limit
+  tar -C "$W" -cf "$OUT/results.tar.tmp" . && mv "$OUT/results.tar.tmp" "$OUT/results.tar"
+}
+TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
+nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
+Q="--no-peer --no-phases --no-analysis --num-envs 4096"
+if [ "$PART" = 1 ]; then
+  step cov_pallas 120 $TT --scenes coverage --attentions sparse --settings fast-pallas $Q --out "$W/cov_pallas.json"
+  step cov_pallas_bf16 120 $TT --scenes coverage --attentions sparse --settings fast-pallas-bf16 $Q \
+    --out "$W/cov_pallas_bf16.json"
+  step soccer 120 $TT --scenes soccer --attentions sparse --settings fast-pallas $Q --out "$W/soccer.json"
+  step cov_dense 120 $TT --scenes coverage --attentions dense --settings fast $Q --out "$W/cov_dense.json"
+  step cov_sparsemax 100 $TT --scenes coverage --attentions sparsemax --settings fast $Q --out "$W/cov_sparsemax.json"
+  step peer 80 $TT --scenes coverage --attentions mlp --settings fast $Q --out "$W/peer.json"
+else
+  step analysis 240 $TT --scenes soccer coverage --attentions sparse dense --settings fast-pallas --num-envs 4096 \
+    --no-peer --out "$W/analysis.json"
+  step pallas_assign 150 python3 bench/env_throughput.py --suites levers --steps 50 --out "$W/env_pallas.json" \
+    --only "assignment alone, unroll 1" "assignment alone, pallas" "assignment alone, pallas, row_gather='load'" \
+    "assignment alone, pallas, warm start" "assignment alone, unroll 1, warm start" \
+    "velocity + substep_unroll=10 + assignment_unroll=8 + warm" "assignment_impl='pallas'"
+  step formation 100 $TT --scenes formation --attentions sparse --settings fast-pallas $Q --out "$W/formation.json"
+  step b1024 100 $TT --scenes coverage soccer --attentions sparse --settings fast-pallas --num-envs 1024 --no-peer \
+    --no-phases --no-analysis --out "$W/b1024.json"
+  step mb8 80 python3 bench/train_throughput.py --num-minibatches 8 --scenes coverage --attentions sparse \
+    --settings fast-pallas $Q --out "$W/mb8.json"
+  step cov_main 300 $TT --scenes coverage --attentions sparse --settings main $Q --out "$W/cov_main.json"
+fi

@@ -146,9 +146,9 @@ class Checkpoints:
         try:
             flat = self._mngr.restore(step, args=ocp.args.StandardRestore(abstract))
         except Exception as err:
-            raise ValueError(
-                f"checkpoint {folder} does not match this run's configuration "
-                f"(shapes or structure differ, or the files are damaged): {type(err).__name__}: {err}"
+            raise _mismatch(
+                f"checkpoint {folder}",
+                f" (shapes or structure differ, or the files are damaged): {type(err).__name__}: {err}",
             ) from err
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
         out = [flat.get(jax.tree_util.keystr(p), x) for p, x in leaves]
@@ -167,10 +167,7 @@ class Checkpoints:
             got = stored.get(name)
             if got != tuple(want.shape):
                 found = "missing" if got is None else f"shaped {list(got)}"
-                raise ValueError(
-                    f"checkpoint {folder} does not match this run's configuration: {name} is {found}, "
-                    f"this run's is shaped {list(want.shape)}"
-                )
+                raise _mismatch(f"checkpoint {folder}", f": {name} is {found}, this run's is shaped {list(want.shape)}")
 
     def restore_newest(self, template) -> tuple[Any, int]:
         """(tree, step) of the newest checkpoint that restores into ``template``.
@@ -208,6 +205,11 @@ class Checkpoints:
         self.close()
 
 
+def _mismatch(what, detail: str) -> ValueError:
+    """The error for a saved file that another run's configuration wrote: ``what`` names it, ``detail`` how."""
+    return ValueError(f"{what} does not match this run's configuration{detail}")
+
+
 PORTABLE = "portable.npz"
 """The portable checkpoint's file name in a run folder."""
 
@@ -237,10 +239,7 @@ def load_portable(path: Path, template) -> tuple[Any, dict[str, Any]]:
         got = stored.get(name)
         if got is None or got.shape != want or got.dtype != np.asarray(x).dtype:
             found = "missing" if got is None else f"{got.dtype}{list(got.shape)}"
-            raise ValueError(
-                f"{path} does not match this run's configuration: {name} is {found}, "
-                f"expected {np.asarray(x).dtype}{list(want)}"
-            )
+            raise _mismatch(path, f": {name} is {found}, expected {np.asarray(x).dtype}{list(want)}")
         out.append(got)
     return jax.tree_util.tree_unflatten(treedef, out), meta
 

@@ -624,6 +624,10 @@ def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
     assert GNNConfig(normaliser_kernel="pallas").label == GNNConfig().label == "sparse"
     with pytest.raises(ValueError, match=r"expects x \[..., d\], w1 \[d, K\]"):
         relu_mlp_pallas(jnp.zeros((4, 3)), jnp.zeros((2, 8)), jnp.zeros(8), jnp.zeros(8))
+    with pytest.raises(ValueError, match="block must be a power of two, got 96"):
+        relu_mlp_pallas(jnp.zeros((4, 2)), jnp.zeros((2, 8)), jnp.zeros(8), jnp.zeros(8), block=96)
+    x, *w = _mlp_case(np.random.default_rng(72), (3, 50), 2, 16)  # another block size, the same values
+    np.testing.assert_allclose(relu_mlp_pallas(x, *w, block=32), relu_mlp_pallas(x, *w), rtol=1e-6, atol=1e-6)
 
     w1, b1, w2 = jnp.zeros((2, 64)), jnp.zeros(64), jnp.zeros(64)
     xs = jnp.zeros((16, 4, 30, 30, 2))  # 3600 elements per env: 29 blocks

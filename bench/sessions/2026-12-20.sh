@@ -6,7 +6,8 @@
 # log and JSON land in a work folder that is packed into ONE tar in $OUT after every step: a call returns at
 # most 8 files, and on 2026-12-20 the JSON files of a 12-file $OUT did not come back.
 #   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas, the same in bfloat16,
-#           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer.
+#           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer; the normaliser's MLPs alone
+#           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps).
 #   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel;
 #           formation-20; 1024 envs; 8 minibatches; `main` once more with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
@@ -39,6 +40,9 @@ if [ "$PART" = 1 ]; then
   step cov_dense 120 $TT --scenes coverage --attentions dense --settings fast $Q --out "$W/cov_dense.json"
   step cov_sparsemax 100 $TT --scenes coverage --attentions sparsemax --settings fast $Q --out "$W/cov_sparsemax.json"
   step peer 80 $TT --scenes coverage --attentions mlp --settings fast $Q --out "$W/peer.json"
+  # The normaliser's MLPs alone: XLA forms against the Pallas kernel's block sizes and warp counts.
+  step mlp_kernel 90 python3 bench/normaliser_mlp.py --samples 4096 --blocks 128 256 512 --warps 4 8 \
+    --out "$W/normaliser_mlp.json"
 else
   step analysis 240 $TT --scenes soccer coverage --attentions sparse dense --settings fast-pallas --num-envs 4096 \
     --no-peer --out "$W/analysis.json"

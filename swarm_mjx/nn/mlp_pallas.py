@@ -22,8 +22,9 @@ Triton constraints respected (so that ``interpret=False`` can compile on a GPU):
 (``BLOCK``, ``d`` in {1, 2}, ``K`` padded to a power of two with zero weights, which add nothing), inputs
 padded in XLA beforehand, only elementwise arithmetic, ``where`` and ``sum`` reductions along either axis of a
 ``[BLOCK, K]`` tile. Verified on the CPU: the values in interpret mode against the XLA version (tests/test_nn.py)
-and that the compiled path lowers through Pallas's Triton backend. Not verified without a GPU: Triton's
-compilation of it, the best ``BLOCK`` and ``NUM_WARPS``, and the speed.
+and that the compiled path lowers through Pallas's Triton backend. On one H200 (2026-12-20) it compiled and
+trained coverage-30 sparse at 4096 envs (docs/BENCHMARKS.md); ``bench/normaliser_mlp.py`` times it alone against
+the XLA forms, over ``block`` and ``num_warps``, for the GPU to choose the defaults.
 """
 
 from __future__ import annotations
@@ -85,19 +86,19 @@ def _fold(call, n_out: int):
 
 
 @cache
-def _calls(interpret: bool):
+def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
     """The forward ``(x [G, d, E], w1 [G, d, K], b1 [G, K], w2 [G, K]) -> (out [G, E],)`` and the backward
     ``(x, g [G, E], w1, b1, w2) -> (g_x [G, d, E], g_w1 [G, nb, d, K], g_b1 [G, nb, K], g_w2 [G, nb, K])``,
-    ``E`` a multiple of ``BLOCK`` (``nb = E / BLOCK`` blocks per group), one program per block."""
+    ``E`` a multiple of ``block`` (``nb = E / block`` blocks per group), one program per block."""
     extra = {}
     if not interpret:
         from jax.experimental.pallas import triton as plgpu  # noqa: PLC0415 -- the GPU path only
 
-        extra["compiler_params"] = plgpu.CompilerParams(num_warps=NUM_WARPS)
+        extra["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps)
 
     def specs(x, nb):  # a block of elements: of x [G, d, E] and of a [G, E] array
-        elems = pl.BlockSpec((None, x.shape[1], BLOCK), lambda p: (p // nb, 0, p % nb))
-        vec = pl.BlockSpec((None, BLOCK), lambda p: (p // nb, p % nb))
+        elems = pl.BlockSpec((None, x.shape[1], block), lambda p: (p // nb, 0, p % nb))
+        vec = pl.BlockSpec((None, block), lambda p: (p // nb, p % nb))
         return elems, vec
 
     def weight_specs(w1, nb):
@@ -111,7 +112,7 @@ def _calls(interpret: bool):
     @jax.custom_batching.custom_vmap
     def fwd(x, w1, b1, w2):
         groups, _, e = x.shape
-        nb = e // BLOCK
+        nb = e // block
         elems, vec = specs(x, nb)
         out = pl.pallas_call(
             _fwd_kernel,
@@ -130,7 +131,7 @@ def _calls(interpret: bool):
     def bwd(x, g, w1, b1, w2):
         groups, d, e = x.shape
         k = w1.shape[-1]
-        nb = e // BLOCK
+        nb = e // block
         elems, vec = specs(x, nb)
         part = pl.BlockSpec((None, None, k), lambda p: (p // nb, p % nb, 0))
         f32 = jnp.float32
@@ -153,14 +154,14 @@ def _calls(interpret: bool):
     return fwd, bwd
 
 
-def _pack(x, w1, b1, w2):
+def _pack(x, w1, b1, w2, block: int):
     """Flat, padded kernel operands (one group) from ``relu_mlp``'s ``x [..., d]``, ``w1 [d, K]``, ``b1 [K]``,
     ``w2 [K]``; and the element count."""
     d, k = w1.shape
     kp = _pow2(k)
     flat = jnp.asarray(x, jnp.float32).reshape(-1, d).T  # [d, E]
     e = flat.shape[1]
-    ep = max(BLOCK, -(-e // BLOCK) * BLOCK)
+    ep = max(block, -(-e // block) * block)
     xs = jnp.pad(flat, ((0, 0), (0, ep - e)))[None]
     pad_k = (0, kp - k)
     w = (
@@ -171,27 +172,27 @@ def _pack(x, w1, b1, w2):
     return xs, w, e
 
 
-def _forward(x, w1, b1, w2, interpret):
-    xs, w, e = _pack(x, w1, b1, w2)
-    (out,) = _calls(interpret)[0](xs, *w)
+def _forward(x, w1, b1, w2, opts):
+    xs, w, e = _pack(x, w1, b1, w2, opts[1])
+    (out,) = _calls(*opts)[0](xs, *w)
     return out[0, :e].reshape(x.shape[:-1]).astype(jnp.result_type(x, w1))
 
 
 @partial(jax.custom_vjp, nondiff_argnums=(4,))
-def _relu_mlp(x, w1, b1, w2, interpret):
-    return _forward(x, w1, b1, w2, interpret)
+def _relu_mlp(x, w1, b1, w2, opts):
+    return _forward(x, w1, b1, w2, opts)
 
 
-def _relu_mlp_fwd(x, w1, b1, w2, interpret):
-    return _forward(x, w1, b1, w2, interpret), (x, w1, b1, w2)
+def _relu_mlp_fwd(x, w1, b1, w2, opts):
+    return _forward(x, w1, b1, w2, opts), (x, w1, b1, w2)
 
 
-def _relu_mlp_bwd(interpret, res, g):
+def _relu_mlp_bwd(opts, res, g):
     x, w1, b1, w2 = res
     d, k = w1.shape
-    xs, w, e = _pack(x, w1, b1, w2)
+    xs, w, e = _pack(x, w1, b1, w2, opts[1])
     gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(1, -1), ((0, 0), (0, xs.shape[-1] - e)))
-    g_x, g_w1, g_b1, g_w2 = _calls(interpret)[1](xs, gs, *w)
+    g_x, g_w1, g_b1, g_w2 = _calls(*opts)[1](xs, gs, *w)
     g_x = g_x[0, :, :e].T.reshape(x.shape).astype(x.dtype)
     return (
         g_x,
@@ -205,7 +206,13 @@ _relu_mlp.defvjp(_relu_mlp_fwd, _relu_mlp_bwd)
 
 
 def relu_mlp_pallas(
-    x: jax.Array, w1: jax.Array, b1: jax.Array, w2: jax.Array, interpret: bool | None = None
+    x: jax.Array,
+    w1: jax.Array,
+    b1: jax.Array,
+    w2: jax.Array,
+    interpret: bool | None = None,
+    block: int = BLOCK,
+    num_warps: int = NUM_WARPS,
 ) -> jax.Array:
     """``attention.relu_mlp`` (``[..., d] -> [...]``) as a Pallas kernel per pass; same values up to float
     rounding, computed in float32.
@@ -214,15 +221,19 @@ def relu_mlp_pallas(
       x: ``[..., d]``.
       w1: ``[d, K]``; b1: ``[K]``; w2: ``[K]``.
       interpret: Pallas interpret mode (any backend); None: on the CPU only, else compiled (Triton on a GPU).
+      block: elements per program, a power of two (``bench/normaliser_mlp.py`` times the choices on a GPU).
+      num_warps: Triton warps per program (compiled path only).
 
     Raises:
-      ValueError: if the shapes do not fit together.
+      ValueError: if the shapes do not fit together, or ``block`` is not a power of two.
     """
     if w1.ndim != 2 or b1.shape != (w1.shape[1],) or w2.shape != (w1.shape[1],) or x.shape[-1:] != w1.shape[:1]:
         raise ValueError(
             "relu_mlp_pallas expects x [..., d], w1 [d, K], b1 [K], w2 [K]; got "
             f"x {x.shape}, w1 {w1.shape}, b1 {b1.shape}, w2 {w2.shape}"
         )
+    if block < 1 or block & (block - 1):
+        raise ValueError(f"relu_mlp_pallas: block must be a power of two, got {block}")
     if interpret is None:
         interpret = jax.default_backend() == "cpu"
-    return _relu_mlp(x, w1, b1, w2, bool(interpret))
+    return _relu_mlp(x, w1, b1, w2, (bool(interpret), int(block), int(num_warps)))

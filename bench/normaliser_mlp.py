@@ -1,0 +1,126 @@
+"""The adaptive normaliser's scalar MLPs alone: the XLA forms against the Pallas kernels, forward and backward.
+
+One of the normaliser's MLPs over a PPO minibatch's worth of elements (coverage-30: 4096 samples x 4 heads x
+30 x 30 rows of the agent graph), ``psi`` (d = 2, 64 hidden units) or ``phi`` (d = 1, 16): the time of a jitted
+forward and of a jitted value-and-gradient (a cotangent of ones through ``jax.vjp``), and the bandwidth that
+would take if the call moved only its inputs and outputs once (``min MB``: x, the output and, for the
+gradient, g and g_x). Rows:
+
+- ``xla``: ``attention._relu_mlp``, autodiff's backward (stores the hidden layer);
+- ``xla-remat``: ``attention.relu_mlp``, the hand-written recomputing backward (``SwarmGNN(remat=True)``);
+- ``pallas b<block> w<warps>``: ``mlp_pallas.relu_mlp_pallas`` at each block size and warp count asked for.
+
+Speed is the GPU's question; on a CPU the Pallas rows run in interpret mode (``--interpret``, slow; off by
+default there). Prints a table, writes JSON. Example (one GPU):
+
+    python bench/normaliser_mlp.py --samples 4096 --blocks 64 128 256 512 --warps 2 4 8
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from datetime import date
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from swarm_mjx.nn.attention import _relu_mlp, relu_mlp
+from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas
+
+MLPS = {"psi": (2, 64), "phi": (1, 16)}
+
+
+def _time(fn, *args, repeat: int) -> float:
+    jax.block_until_ready(fn(*args))  # compile and warm
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        out = fn(*args)
+    jax.block_until_ready(out)
+    return (time.perf_counter() - t0) / repeat
+
+
+def measure(name: str, mlp, x, w, repeat: int) -> dict:
+    fwd = jax.jit(lambda x, *w: mlp(x, *w))
+
+    def grads(x, *w):
+        out, vjp = jax.vjp(mlp, x, *w)
+        return out, vjp(jnp.ones_like(out))
+
+    t_fwd = _time(fwd, x, *w, repeat=repeat)
+    t_grad = _time(jax.jit(grads), x, *w, repeat=repeat)
+    elems = x.size // x.shape[-1]
+    fwd_bytes = 4 * (x.size + elems)  # x in, the output out
+    grad_bytes = 4 * (2 * x.size + 2 * elems)  # x and g in, the output and g_x out
+    return {
+        "impl": name,
+        "elements": elems,
+        "forward_ms": t_fwd * 1e3,
+        "grad_ms": t_grad * 1e3,
+        "forward_min_tb_s": fwd_bytes / t_fwd / 1e12,
+        "grad_min_tb_s": grad_bytes / t_grad / 1e12,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=4096, help="minibatch samples (envs); each has heads x n x n rows")
+    p.add_argument("--n-agents", type=int, default=30)
+    p.add_argument("--heads", type=int, default=4)
+    p.add_argument("--mlps", nargs="+", default=list(MLPS), choices=list(MLPS))
+    p.add_argument("--blocks", nargs="+", type=int, default=[64, 128, 256, 512])
+    p.add_argument("--warps", nargs="+", type=int, default=[2, 4, 8])
+    p.add_argument("--repeat", type=int, default=10)
+    p.add_argument("--interpret", action="store_true", help="run the Pallas rows in interpret mode (a CPU)")
+    p.add_argument("--out", type=Path, default=Path("bench/results/normaliser_mlp.json"))
+    args = p.parse_args()
+    on_cpu = jax.default_backend() == "cpu"
+    meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
+    meta["argv"] = vars(args) | {"out": str(args.out)}
+    print(meta, flush=True)
+    rows = []
+
+    def save() -> None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+
+    rng = np.random.default_rng(0)
+    head = f"{'mlp':4s} {'impl':18s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
+    print(f"{head} {'fwd TB/s':>8s} {'grad TB/s':>9s}")
+    for mlp_name in args.mlps:
+        d, k = MLPS[mlp_name]
+        shape = (args.samples, args.heads, args.n_agents, args.n_agents, d)
+        x = jnp.asarray(rng.standard_normal(shape), jnp.float32)
+        w = tuple(jnp.asarray(rng.standard_normal(s), jnp.float32) for s in ((d, k), (k,), (k,)))
+        impls = [("xla", _relu_mlp), ("xla-remat", relu_mlp)]
+        if not on_cpu or args.interpret:
+            for block in args.blocks:
+                for warps in args.warps:
+                    impls.append(
+                        (
+                            f"pallas b{block} w{warps}",
+                            lambda x, *w, b=block, nw=warps: relu_mlp_pallas(x, *w, block=b, num_warps=nw),
+                        )
+                    )
+        for name, fn in impls:
+            try:
+                r = {"mlp": mlp_name, **measure(name, fn, x, w, args.repeat)}
+            except Exception as e:  # noqa: BLE001 -- a failing row (a block Triton refuses) must not lose the rest
+                r = {"mlp": mlp_name, "impl": name, "error": repr(e)[:400]}
+                print(f"{mlp_name:4s} {name:18s} ERROR {r['error'][:150]}", flush=True)
+            else:
+                print(
+                    f"{mlp_name:4s} {name:18s} {r['elements']:10d} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
+                    f"{r['forward_min_tb_s']:8.2f} {r['grad_min_tb_s']:9.2f}",
+                    flush=True,
+                )
+            rows.append(r)
+            save()
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

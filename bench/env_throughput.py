@@ -215,8 +215,9 @@ def _assignment_alone(suite: str, variant: str, costs: jax.Array, unroll: int = 
     return {"suite": suite, "variant": variant, "batch": costs.shape[0], "ours": figures}
 
 
-def suite_profile(steps, batch=4096):
-    base = swarm_mjx.config_for("coverage")
+def suite_profile(steps, batch=4096, n=30):
+    """Coverage-``n``, one stage changed at a time (what each stage costs at this n), and the assignment alone."""
+    base = swarm_mjx.config_for("coverage", n_agents=n)
     variants = {
         "default (10 substeps, spring contacts, assignment reward, auto-reset)": {},
         "pipeline='full' (mjx.step every substep)": {"pipeline": "full"},
@@ -237,12 +238,12 @@ def suite_profile(steps, batch=4096):
                 "scene": "coverage",
                 "n_agents": base.n_agents,
                 "batch": batch,
-                "ours": ours("coverage", batch, steps, **kw),
+                "ours": ours("coverage", batch, steps, **{"n_agents": n, **kw}),
             }
         )
         _print(rows[-1])
-    # The assignment alone, batch x one n = 30 solve, as the reward computes it once per env step.
-    costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, 30, 30))
+    # The assignment alone, batch x one n x n solve, as the reward computes it once per env step.
+    costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
     rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
     _print(rows[-1])
     return rows
@@ -352,6 +353,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=STEPS)
     p.add_argument("--profile-batch", type=int, default=4096, help="batch of the profile and scaling suites")
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
+    p.add_argument("--profile-n", type=int, default=30, help="profile suite: coverage with this many agents")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
     p.add_argument("--only", nargs="+", help="levers suite: run only the variants whose name contains one of these")
     p.add_argument(
@@ -391,7 +393,7 @@ def main() -> None:
         elif s == "scaling":
             suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
-            suite_profile(args.steps, batch=args.profile_batch)
+            suite_profile(args.steps, batch=args.profile_batch, n=args.profile_n)
         elif s == "levers":
             suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:

@@ -8,8 +8,8 @@
 #   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas, the same in bfloat16,
 #           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer; the normaliser's MLPs alone
 #           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps).
-#   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel;
-#           formation-20; 1024 envs; 8 minibatches; `main` once more with its own long limit.
+#   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
+#           the env profile at n = 300; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
 set -u
@@ -50,6 +50,9 @@ else
     --only "assignment alone, unroll 1" "assignment alone, pallas" "assignment alone, pallas, row_gather='load'" \
     "assignment alone, pallas, warm start" "assignment alone, unroll 1, warm start" \
     "velocity + substep_unroll=10 + assignment_unroll=8 + warm" "assignment_impl='pallas'"
+  # #19's scaling: which part of the step grows with n on the GPU (the CPU's answer: contacts, BENCHMARKS).
+  step profile_n300 180 python3 bench/env_throughput.py --suites profile --profile-n 300 --profile-batch 1024 \
+    --steps 20 --out "$W/env_profile_n300.json"
   step formation 100 $TT --scenes formation --attentions sparse --settings fast-pallas $Q --out "$W/formation.json"
   step b1024 100 $TT --scenes coverage soccer --attentions sparse --settings fast-pallas --num-envs 1024 --no-peer \
     --no-phases --no-analysis --out "$W/b1024.json"

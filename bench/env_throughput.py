@@ -215,15 +215,38 @@ def _assignment_alone(suite: str, variant: str, costs: jax.Array, unroll: int = 
     return {"suite": suite, "variant": variant, "batch": costs.shape[0], "ours": figures}
 
 
+def _unsafe_fraction(batch: int, steps: int, **overrides) -> float:
+    """The fraction of env steps whose contact neighbour list was flagged unsafe, under random actions."""
+    env = swarm_mjx.make("coverage", **overrides)
+    benv = wrappers.batch(env, batch)
+
+    def run(key):
+        def body(state, k):
+            state = benv.step(state, jax.random.randint(k, (batch, env.n_agents), 0, env.num_actions, jnp.int32))
+            return state, state.metrics["contact_list_unsafe"]
+
+        return jax.lax.scan(body, benv.reset(key), jax.random.split(key, steps))[1].mean()
+
+    return float(jax.jit(run)(jax.random.PRNGKey(0)))
+
+
 def suite_profile(steps, batch=4096, n=30):
     """Coverage-``n``, one stage changed at a time (what each stage costs at this n), and the assignment alone."""
     base = swarm_mjx.config_for("coverage", n_agents=n)
+    cap = 16 if n <= 30 else 96
     variants = {
         "default (10 substeps, spring contacts, assignment reward, auto-reset)": {},
         "pipeline='full' (mjx.step every substep)": {"pipeline": "full"},
         "1 substep": {"substeps": 1},
         "5 substeps": {"substeps": 5},
         "no contacts": {"contact": "none"},
+        # Capacity for the scene's density: the arena stays 2 m x 2 m at every n (65 agents within 0.6 m of one
+        # at n = 300), and a list that cannot hold them is flagged unsafe every step (checked below).
+        f"contacts over a neighbour list ({cap} per body, once per control step)": {
+            "contact_pairs": "neighbours",
+            "contact_neighbours": cap,
+            "contact_margin": 0.45,
+        },
         "dense Jacobian / mass matrix instead of sparse": {"jacobian": "dense"},
         "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
         "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
@@ -241,6 +264,9 @@ def suite_profile(steps, batch=4096, n=30):
                 "ours": ours("coverage", batch, steps, **{"n_agents": n, **kw}),
             }
         )
+        if kw.get("contact_pairs") == "neighbours":  # a speed figure counts only where the list was exact
+            rows[-1]["unsafe_steps"] = _unsafe_fraction(batch, steps, n_agents=n, **kw)
+            print(f"  steps with the neighbour list flagged unsafe: {rows[-1]['unsafe_steps']:.3f}", flush=True)
         _print(rows[-1])
     # The assignment alone, batch x one n x n solve, as the reward computes it once per env step.
     costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))

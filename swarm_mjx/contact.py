@@ -79,3 +79,42 @@ def wall_forces(pos, vel, radius, passes_mouth, walls: Walls, stiffness: float, 
     in_mouth = passes_mouth & (xp.abs(pos[:, 1]) < walls.mouth_half_width)
     fx = xp.where(in_mouth, 0.0, fx)
     return xp.stack([fx, fy], axis=-1)
+
+
+def neighbour_list(pos, radius, capacity: int, margin: float):
+    """The bodies that may touch each body within a control step, for ``listed_pair_forces`` (JAX only).
+
+    Per body ``i`` the ``capacity`` others with the smallest gaps ``|p_i - p_j| - r_i - r_j`` (most overlapped
+    first), and how many bodies within ``margin`` of contact did not fit (0: every pair whose gap is under
+    ``margin`` is listed, in both of its bodies' rows). ``capacity`` must be below the number of bodies.
+
+    Args:
+      pos: [K, 2] centres. radius: [K] radii. capacity: listed neighbours per body. margin: metres.
+    Returns:
+      (``idx`` int32 [K, capacity], ``overflow`` int32 scalar).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    k = pos.shape[0]
+    diff = pos[:, None, :] - pos[None, :, :]
+    gap = jnp.sqrt(jnp.sum(diff * diff, axis=-1)) - (radius[:, None] + radius[None, :])
+    gap = jnp.where(jnp.eye(k, dtype=bool), jnp.inf, gap)
+    _, idx = jax.lax.top_k(-gap, capacity)
+    near = jnp.sum(gap < margin, axis=-1)
+    return idx.astype(jnp.int32), jnp.sum(jnp.maximum(near - capacity, 0)).astype(jnp.int32)
+
+
+def listed_pair_forces(pos, vel, radius, idx, stiffness: float, damping: float):
+    """``pair_forces`` over the listed pairs only: the force on body ``i`` from each ``idx[i, c]`` (JAX only).
+    The same law term by term; equal to ``pair_forces`` up to summation order wherever every touching pair
+    is listed (``neighbour_list`` with no overflow and no body travelling half its margin)."""
+    import jax.numpy as jnp
+
+    diff = pos[:, None, :] - pos[idx]  # [K, C, 2], from j to i
+    dist = jnp.sqrt(jnp.sum(diff * diff, axis=-1))
+    normal = diff / dist[..., None]
+    overlap = radius[:, None] + radius[idx] - dist
+    closing = jnp.sum((vel[:, None, :] - vel[idx]) * normal, axis=-1)
+    mag = jnp.where(overlap > 0, jnp.maximum(stiffness * overlap - damping * closing, 0.0), 0.0)
+    return jnp.sum(mag[..., None] * normal, axis=1)

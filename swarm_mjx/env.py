@@ -56,6 +56,18 @@ class EnvConfig:
     """'spring': swarm_mjx.contact forces (default); 'mjx': MuJoCo contacts (bench only); 'none'."""
     contact_stiffness: float = 5000.0
     contact_damping: float = 20.0
+    contact_pairs: str = "all"
+    """For contact='spring': 'all' (every pair, every substep; the default) or 'neighbours': per control step, a
+    list of each body's ``contact_neighbours`` nearest bodies (``contact.neighbour_list``), and the substeps'
+    forces over the listed pairs only (n x C instead of n x n). Exact while every pair that touches is listed:
+    ``metrics['contact_list_unsafe']`` is 1.0 on a step where that cannot be guaranteed (more than
+    ``contact_neighbours`` bodies within ``contact_margin`` of one, or a body that travelled half the margin),
+    never silent. A speed option for large n; the MuJoCo CPU backend always takes every pair."""
+    contact_neighbours: int = 16
+    """For contact_pairs='neighbours': listed bodies per body."""
+    contact_margin: float = 0.5
+    """For contact_pairs='neighbours': metres of gap within which a pair is listed (twice what an agent at the
+    2 m/s terminal speed covers in a 0.1 s control step, with 25% to spare)."""
     max_geom_pairs: int = 0
     """For contact='mjx': MJX's cap on candidate geom pairs (0: no cap)."""
     jacobian: str = "sparse"
@@ -99,6 +111,9 @@ class EnvConfig:
         for name in ("agent_damping", "contact_stiffness", "contact_damping"):
             check_number(self, name, (">=", 0))
         check_choice(self, "contact", ("spring", "mjx", "none"))
+        check_choice(self, "contact_pairs", ("all", "neighbours"))
+        check_number(self, "contact_neighbours", (">=", 1), integer=True)
+        check_number(self, "contact_margin", (">", 0))
         check_choice(self, "jacobian", ("sparse", "dense", "auto"))
         check_choice(self, "pipeline", ("auto", "full", "velocity"))
         check_choice(self, "assignment_impl", ("jax", "pallas"))
@@ -323,7 +338,10 @@ class SwarmEnv:
         m = self.mj_model
         snap = self.snapshot(jnp.zeros(m.nq), jnp.zeros(m.nv), jnp.zeros((m.nmocap, 3)))
         shapes = jax.eval_shape(lambda: self.evaluate(snap, snap, self.initial_info(), False))
-        return {k: jnp.zeros(v.shape, v.dtype) for k, v in shapes.metrics.items()}
+        zeros = {k: jnp.zeros(v.shape, v.dtype) for k, v in shapes.metrics.items()}
+        if self.config.contact_pairs == "neighbours":  # step's own key (physics, not the task)
+            zeros["contact_list_unsafe"] = jnp.float32(0.0)
+        return zeros
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step. ``action``: int32 [N] (discrete) or float32 [N, 2] (continuous).
@@ -337,28 +355,57 @@ class SwarmEnv:
         u = jnp.zeros(self.mj_model.nu, jnp.float32).at[self._agent_act].set(ctrl)
         data = data.replace(ctrl=u)
 
-        data = self.physics(data)
+        data, unsafe = self.physics(data)
         cur = self.snapshot(data.qpos, data.qvel, data.mocap_pos)
         out = self.evaluate(prev, cur, state.info, invalid)
-        return State(data, out.obs, out.reward, out.terminated, out.truncated, out.metrics, out.info)
+        metrics = out.metrics if unsafe is None else {**out.metrics, "contact_list_unsafe": unsafe}
+        return State(data, out.obs, out.reward, out.terminated, out.truncated, metrics, out.info)
 
-    def physics(self, data: mjx.Data) -> mjx.Data:
-        """``config.substeps`` MJX substeps with the contact forces recomputed before each one."""
-        m = self.mjx_model
+    def physics(self, data: mjx.Data) -> tuple[mjx.Data, jax.Array | None]:
+        """``config.substeps`` MJX substeps with the contact forces recomputed before each one. Returns the
+        data and, with ``contact_pairs='neighbours'``, whether this step's neighbour list may have missed a
+        contact (1.0) or not (0.0); else None."""
+        m, cfg = self.mjx_model, self.config
+        listed = cfg.contact == "spring" and cfg.contact_pairs == "neighbours"
+        listed = listed and cfg.contact_neighbours < len(self._body_radius) - 1  # else the list is every pair
+        idx = overflow = None
+        if listed:
+            radius = jnp.asarray(self._body_radius)
+            idx, overflow = contact.neighbour_list(
+                data.qpos[self._body_qpos], radius, cfg.contact_neighbours, cfg.contact_margin
+            )
+
+        def forces(d):
+            return self.contact_qfrc(d.qpos, d.qvel, jnp, idx)
+
         if self.pipeline == "full":
 
-            def substep(_, d):
-                return mjx.step(m, d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp)))
+            def advance(d):
+                return mjx.step(m, d.replace(qfrc_applied=forces(d)))
 
         else:
             data = mjx.fwd_position(m, data)
 
-            def substep(_, d):
-                d = d.replace(qfrc_applied=self.contact_qfrc(d.qpos, d.qvel, jnp))
+            def advance(d):
+                d = d.replace(qfrc_applied=forces(d))
                 d = mjx.fwd_acceleration(m, mjx.fwd_actuation(m, mjx.fwd_velocity(m, d)))
                 return mjx.euler(m, d.replace(qacc=d.qacc_smooth))
 
-        return jax.lax.fori_loop(0, self.config.substeps, substep, data, unroll=self.config.substep_unroll)
+        if not listed:
+            data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: advance(d), data, unroll=cfg.substep_unroll)
+            return data, (jnp.float32(0.0) if cfg.contact_pairs == "neighbours" else None)
+
+        def substep(_, carry):  # and the distance each body covered, for the list's guarantee
+            d, travel = carry
+            d = advance(d)
+            return d, travel + jnp.linalg.norm(d.qvel[self._body_dof], axis=-1) * cfg.timestep
+
+        travel0 = jnp.zeros(len(self._body_radius), data.qvel.dtype)
+        data, travel = jax.lax.fori_loop(0, cfg.substeps, substep, (data, travel0), unroll=cfg.substep_unroll)
+        # A pair left out had a gap of at least the margin; it can have touched only if its bodies together
+        # travelled that far.
+        unsafe = (overflow > 0) | (2 * jnp.max(travel) >= cfg.contact_margin)
+        return data, unsafe.astype(jnp.float32)
 
     def check_state(self, state: State) -> None:
         """ValueError unless ``state`` has this env's shapes (one env's, not a batch's; not another size's)."""
@@ -433,15 +480,19 @@ class SwarmEnv:
             landmarks=mocap_pos[self._landmark_mocap, :2],
         )
 
-    def contact_qfrc(self, qpos, qvel, xp):
-        """Generalised contact forces [nv] for the current state (``xp``: numpy or jax.numpy)."""
+    def contact_qfrc(self, qpos, qvel, xp, neighbours=None):
+        """Generalised contact forces [nv] for the current state (``xp``: numpy or jax.numpy); ``neighbours``:
+        a ``contact.neighbour_list`` index (JAX only), the pairs to take, else every pair."""
         nv = self.mj_model.nv
         if self.config.contact != "spring":
             return xp.zeros(nv, dtype=xp.float32) if xp is jnp else np.zeros(nv)
         dof_idx = self._body_dof
         pos, vel = qpos[self._body_qpos], qvel[dof_idx]
         k, c = self.config.contact_stiffness, self.config.contact_damping
-        force = contact.pair_forces(pos, vel, xp.asarray(self._body_radius), k, c, xp)
+        if neighbours is None:
+            force = contact.pair_forces(pos, vel, xp.asarray(self._body_radius), k, c, xp)
+        else:
+            force = contact.listed_pair_forces(pos, vel, jnp.asarray(self._body_radius), neighbours, k, c)
         if self.walls is not None:
             force = force + contact.wall_forces(
                 pos, vel, xp.asarray(self._body_radius), xp.asarray(self._passes_mouth), self.walls, k, c, xp

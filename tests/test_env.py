@@ -534,3 +534,50 @@ def test_pallas_assignment_gives_the_jax_rewards():
         np.testing.assert_array_equal(np.asarray(a.data.qpos), np.asarray(b.data.qpos))
         np.testing.assert_allclose(np.asarray(b.reward), np.asarray(a.reward), rtol=1e-6)
         np.testing.assert_array_equal(np.asarray(a.info["assign_warm"]), np.asarray(b.info["assign_warm"]))
+
+
+def test_contact_neighbour_list_is_every_pair_that_can_touch():
+    """``contact.neighbour_list`` lists the most overlapped bodies first and counts those within the margin that
+    did not fit; with every other body listed, ``listed_pair_forces`` is ``pair_forces``."""
+    from swarm_mjx import contact
+
+    rng = np.random.default_rng(95)
+    pos = jnp.asarray(rng.uniform(-0.3, 0.3, (12, 2)), jnp.float32)  # crowded: many overlaps
+    vel = jnp.asarray(rng.standard_normal((12, 2)), jnp.float32)
+    radius = jnp.full(12, 0.05, jnp.float32)
+    ref = contact.pair_forces(pos, vel, radius, 5000.0, 20.0, jnp)
+    idx, overflow = contact.neighbour_list(pos, radius, 11, 0.5)
+    assert int(overflow) == 0 and not (idx == jnp.arange(12)[:, None]).any()
+    np.testing.assert_allclose(contact.listed_pair_forces(pos, vel, radius, idx, 5000.0, 20.0), ref, atol=1e-3)
+    gap = np.linalg.norm(np.asarray(pos)[:, None] - np.asarray(pos)[None], axis=-1) - 0.1
+    np.fill_diagonal(gap, np.inf)
+    idx3, overflow3 = contact.neighbour_list(pos, radius, 3, 0.5)
+    np.testing.assert_array_equal(np.sort(np.take_along_axis(gap, np.asarray(idx3), 1), 1), np.sort(gap, 1)[:, :3])
+    assert int(overflow3) == int(np.maximum((gap < 0.5).sum(1) - 3, 0).sum()) > 0
+
+
+def test_contact_neighbours_step_as_every_pair_and_flag_what_they_cannot_guarantee():
+    """``contact_pairs='neighbours'``: from states along an every-pair rollout, one step equals the every-pair
+    step up to float rounding (summation order), flagged safe; a crowd beyond the list's capacity is flagged
+    unsafe, never silently; a bad choice is refused."""
+    env_all = swarm_mjx.make("coverage", n_agents=30)
+    env_nb = swarm_mjx.make("coverage", n_agents=30, contact_pairs="neighbours")
+    step_all, step_nb = jax.jit(env_all.step), jax.jit(env_nb.step)
+    key = jax.random.PRNGKey(96)
+    state = jax.jit(env_all.reset)(key)
+    assert "contact_list_unsafe" not in state.metrics
+    for k in jax.random.split(key, 12):
+        action = random_actions(k, env_all)
+        ours = step_nb(state.replace(metrics=env_nb.zero_metrics()), action)
+        state = step_all(state, action)
+        assert float(ours.metrics["contact_list_unsafe"]) == 0.0
+        np.testing.assert_allclose(ours.data.qpos, state.data.qpos, atol=1e-5)
+        np.testing.assert_allclose(ours.data.qvel, state.data.qvel, atol=1e-4)
+    # Six agents in a 0.2 m square: more than two bodies within the margin of each.
+    crowd = swarm_mjx.make("coverage", n_agents=6, contact_pairs="neighbours", contact_neighbours=2)
+    s = jax.jit(crowd.reset)(key)
+    qpos = s.data.qpos.at[crowd._agent_qpos].set(jnp.asarray(np.random.default_rng(97).uniform(-0.1, 0.1, (6, 2))))
+    s = s.replace(data=s.data.replace(qpos=qpos))
+    assert float(jax.jit(crowd.step)(s, random_actions(key, crowd)).metrics["contact_list_unsafe"]) == 1.0
+    with pytest.raises(ValueError, match="contact_pairs"):
+        swarm_mjx.make("coverage", contact_pairs="grid")

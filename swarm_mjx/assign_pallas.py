@@ -71,6 +71,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 
 from swarm_mjx import assign
+from swarm_mjx.pallas_grid import fold_batch_into_grid, triton_options
 
 __all__ = ["MAX_N", "assignment_cost_pallas"]
 
@@ -240,11 +241,7 @@ def _kernel_call(n: int, row_gather: str, interpret: bool):
 
     Under ``jax.vmap`` the batch axes are folded into ``B`` (``custom_vmap``) instead of becoming further grid
     axes: one flat grid, whose x axis on CUDA is not limited to 65,535 programs as y and z are."""
-    extra = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plgpu  # noqa: PLC0415 -- the GPU path only
-
-        extra["compiler_params"] = plgpu.CompilerParams(num_warps=NUM_WARPS)
+    extra = triton_options(interpret, NUM_WARPS)
 
     @jax.custom_batching.custom_vmap
     def call(c, v):
@@ -260,15 +257,7 @@ def _kernel_call(n: int, row_gather: str, interpret: bool):
             **extra,
         )(c, v)
 
-    @call.def_vmap
-    def _fold(axis_size, in_batched, c, v):
-        c, v = (
-            x if batched else jnp.broadcast_to(x, (axis_size, *x.shape))
-            for x, batched in zip((c, v), in_batched, strict=True)
-        )
-        outs = call(c.reshape(-1, *c.shape[2:]), v.reshape(-1, *v.shape[2:]))
-        return tuple(o.reshape(axis_size, -1, o.shape[-1]) for o in outs), (True, True)
-
+    call.def_vmap(fold_batch_into_grid(call, 2))
     return call
 
 

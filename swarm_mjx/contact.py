@@ -43,16 +43,20 @@ def pair_forces(pos, vel, radius, stiffness: float, damping: float, xp: Any):
       [K, 2] force on each body.
     """
     diff = pos[:, None, :] - pos[None, :, :]  # [K, K, 2], from j to i
-    k = pos.shape[0]
-    eye = xp.eye(k, dtype=bool)
+    eye = xp.eye(pos.shape[0], dtype=bool)
     # The diagonal's distance is 0; give it a safe positive value so the normal stays finite.
-    dist2 = xp.sum(diff * diff, axis=-1) + eye
-    dist = xp.sqrt(dist2)
-    normal = diff / dist[..., None]
+    dist = xp.sqrt(xp.sum(diff * diff, axis=-1) + eye)
     overlap = radius[:, None] + radius[None, :] - dist
-    closing = xp.sum((vel[:, None, :] - vel[None, :, :]) * normal, axis=-1)
+    return _spring(diff, dist, vel[:, None, :] - vel[None, :, :], overlap, ~eye, stiffness, damping, xp)
+
+
+def _spring(diff, dist, rel_vel, overlap, pair, stiffness, damping, xp):
+    """The contact law summed over each row's partners: ``diff``, ``rel_vel`` [K, P, 2] (i minus partner),
+    ``dist``, ``overlap`` and ``pair`` (which entries are real pairs) [K, P] -> [K, 2]."""
+    normal = diff / dist[..., None]
+    closing = xp.sum(rel_vel * normal, axis=-1)
     mag = xp.maximum(stiffness * overlap - damping * closing, 0.0)
-    mag = xp.where((overlap > 0) & ~eye, mag, 0.0)
+    mag = xp.where((overlap > 0) & pair, mag, 0.0)
     return xp.sum(mag[..., None] * normal, axis=1)
 
 
@@ -113,8 +117,5 @@ def listed_pair_forces(pos, vel, radius, idx, stiffness: float, damping: float):
 
     diff = pos[:, None, :] - pos[idx]  # [K, C, 2], from j to i
     dist = jnp.sqrt(jnp.sum(diff * diff, axis=-1))
-    normal = diff / dist[..., None]
     overlap = radius[:, None] + radius[idx] - dist
-    closing = jnp.sum((vel[:, None, :] - vel[idx]) * normal, axis=-1)
-    mag = jnp.where(overlap > 0, jnp.maximum(stiffness * overlap - damping * closing, 0.0), 0.0)
-    return jnp.sum(mag[..., None] * normal, axis=1)
+    return _spring(diff, dist, vel[:, None, :] - vel[idx], overlap, True, stiffness, damping, jnp)

@@ -485,17 +485,24 @@ def test_folded_entity_attention_and_remat_compute_the_same_network(attention: s
     for a, b in zip(jax.tree.leaves(p_fast), jax.tree.leaves(p_ref), strict=True):
         np.testing.assert_array_equal(a, b)
 
+    _assert_same_outputs_and_gradients(fast, ref, p_ref, obs, atol=1e-6)
+
+
+def _assert_same_outputs_and_gradients(fast, ref, params, obs, atol: float) -> None:
+    """Two networks over one set of parameters: the same logits and values (``rtol`` 1e-5, ``atol``) and the
+    same loss gradients."""
+
     def loss_and_grad(net):
         def loss(p):
             logits, value, _ = jax.vmap(net.apply, in_axes=(None, 0))(p, obs)
             return jnp.mean(jax.nn.log_softmax(logits)[..., 0]) + jnp.mean(value**2), (logits, value)
 
-        return jax.jit(jax.value_and_grad(loss, has_aux=True))(p_ref)
+        return jax.jit(jax.value_and_grad(loss, has_aux=True))(params)
 
     (_, out_fast), g_fast = loss_and_grad(fast)
     (_, out_ref), g_ref = loss_and_grad(ref)
     for a, b in zip(out_fast, out_ref, strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=atol)
     # Some normaliser gradients are exactly 0 in exact arithmetic (sparsemax ignores a shift of all scores)
     # and rounding noise in float32: compare every leaf at the scale of the largest gradient.
     scale = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(g_ref))
@@ -597,20 +604,7 @@ def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
     params = ref.init(jax.random.key(71), one)
     assert jax.tree.structure(fast.init(jax.random.key(71), one)) == jax.tree.structure(params)
 
-    def loss_and_grad(net):
-        def loss(p):
-            logits, value, _ = jax.vmap(net.apply, in_axes=(None, 0))(p, obs)
-            return jnp.mean(jax.nn.log_softmax(logits)[..., 0]) + jnp.mean(value**2), (logits, value)
-
-        return jax.jit(jax.value_and_grad(loss, has_aux=True))(params)
-
-    (_, out_fast), g_fast = loss_and_grad(fast)
-    (_, out_ref), g_ref = loss_and_grad(ref)
-    for a, b in zip(out_fast, out_ref, strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
-    scale = max(float(jnp.abs(g).max()) for g in jax.tree.leaves(g_ref))
-    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_ref), strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-5 * scale)
+    _assert_same_outputs_and_gradients(fast, ref, params, obs, atol=1e-5)
     with pytest.raises(ValueError, match="unknown normaliser_kernel 'triton'; valid: xla, pallas"):
         make_network("sparse", normaliser_kernel="triton")
     # The config's "auto" (the default) is the XLA form on this CPU; a named kernel is kept; the label (run

@@ -14,9 +14,9 @@ hidden layer in registers:
 Layout: elements are grouped, ``x [G, d, E]`` with one weight set per group (``w1 [G, d, K]``, ``b1``, ``w2
 [G, K]``); each group's ``E`` is padded to a multiple of ``BLOCK`` with zeros, which the backward's zero
 cotangents keep out of every weight gradient. Under ``jax.vmap`` every batch axis is folded into ``G``
-(``custom_vmap``; unbatched weights are broadcast), so the grid stays one flat axis (CUDA's y and z grid
-axes stop at 65,535 programs) and a program's block never mixes two batch members: the weight gradients come
-out per batch member, as ``vmap`` of the backward must give them.
+(``pallas_grid.fold_batch_into_grid``; unbatched weights are broadcast), so the grid stays one flat axis
+(CUDA's y and z grid axes stop at 65,535 programs) and a program's block never mixes two batch members: the
+weight gradients come out per batch member, as ``vmap`` of the backward must give them.
 
 Triton constraints respected (so that ``interpret=False`` can compile on a GPU): power-of-two block shapes
 (``BLOCK``, ``d`` in {1, 2}, ``K`` padded to a power of two with zero weights, which add nothing), inputs
@@ -34,6 +34,8 @@ from functools import cache, partial
 import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
+
+from swarm_mjx.pallas_grid import fold_batch_into_grid, triton_options
 
 __all__ = ["BLOCK", "relu_mlp_pallas"]
 
@@ -70,31 +72,12 @@ def _bwd_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw1_ref, gb1_ref, 
     gw2_ref[...] = jnp.sum(g[:, None] * jnp.maximum(pre, 0.0), axis=0)
 
 
-def _fold(call, n_out: int):
-    """``call``'s ``custom_vmap`` rule: every batch axis folded into the leading group axis (arguments not
-    batched are broadcast), the outputs unfolded."""
-
-    def rule(axis_size, in_batched, *args):
-        args = [
-            a if batched else jnp.broadcast_to(a, (axis_size, *a.shape))
-            for a, batched in zip(args, in_batched, strict=True)
-        ]
-        outs = call(*(a.reshape(-1, *a.shape[2:]) for a in args))
-        return tuple(o.reshape(axis_size, -1, *o.shape[1:]) for o in outs), (True,) * n_out
-
-    return rule
-
-
 @cache
 def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
     """The forward ``(x [G, d, E], w1 [G, d, K], b1 [G, K], w2 [G, K]) -> (out [G, E],)`` and the backward
     ``(x, g [G, E], w1, b1, w2) -> (g_x [G, d, E], g_w1 [G, nb, d, K], g_b1 [G, nb, K], g_w2 [G, nb, K])``,
     ``E`` a multiple of ``block`` (``nb = E / block`` blocks per group), one program per block."""
-    extra = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plgpu  # noqa: PLC0415 -- the GPU path only
-
-        extra["compiler_params"] = plgpu.CompilerParams(num_warps=num_warps)
+    extra = triton_options(interpret, num_warps)
 
     def specs(x, nb):  # a block of elements: of x [G, d, E] and of a [G, E] array
         elems = pl.BlockSpec((None, x.shape[1], block), lambda p: (p // nb, 0, p % nb))
@@ -125,7 +108,7 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
         )(x, w1, b1, w2)
         return (out,)
 
-    fwd.def_vmap(_fold(fwd, 1))
+    fwd.def_vmap(fold_batch_into_grid(fwd, 1))
 
     @jax.custom_batching.custom_vmap
     def bwd(x, g, w1, b1, w2):
@@ -150,7 +133,7 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
             **extra,
         )(x, g, w1, b1, w2)
 
-    bwd.def_vmap(_fold(bwd, 4))
+    bwd.def_vmap(fold_batch_into_grid(bwd, 4))
     return fwd, bwd
 
 

@@ -7,7 +7,8 @@
 # most 8 files, and on 2026-12-20 the JSON files of a 12-file $OUT did not come back.
 #   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas, the same in bfloat16,
 #           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer; the normaliser's MLPs alone
-#           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps).
+#           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps); after the bf16
+#           row and after dense, bench/hlo_bytes.py: which instructions move the bytes per env step.
 #   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
 #           the env profile at n = 300; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
@@ -36,8 +37,13 @@ if [ "$PART" = 1 ]; then
   step cov_pallas 120 $TT --scenes coverage --attentions sparse --settings fast-pallas $Q --out "$W/cov_pallas.json"
   step cov_pallas_bf16 120 $TT --scenes coverage --attentions sparse --settings fast-pallas-bf16 $Q \
     --out "$W/cov_pallas_bf16.json"
+  # Where the 77 MB per env step go: the forward's and the loss gradient's instructions ranked by bytes.
+  step hlo_sparse 100 python3 bench/hlo_bytes.py --scene coverage --attention sparse --setting fast-pallas \
+    --out "$W/hlo_sparse.json"
   step soccer 120 $TT --scenes soccer --attentions sparse --settings fast-pallas $Q --out "$W/soccer.json"
   step cov_dense 120 $TT --scenes coverage --attentions dense --settings fast $Q --out "$W/cov_dense.json"
+  step hlo_dense 80 python3 bench/hlo_bytes.py --scene coverage --attention dense --setting fast \
+    --out "$W/hlo_dense.json"
   step cov_sparsemax 100 $TT --scenes coverage --attentions sparsemax --settings fast $Q --out "$W/cov_sparsemax.json"
   step peer 80 $TT --scenes coverage --attentions mlp --settings fast $Q --out "$W/peer.json"
   # The normaliser's MLPs alone: XLA forms against the Pallas kernel's block sizes and warp counts.

@@ -22,6 +22,8 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
   fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
           the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``: the default on
           one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-bf16``: both;
+          ``fast-entity``: the entity encoder inside the entity attention's fused kernels
+          (``entity_kernel="pallas"``); ``fast-pallas-entity``: with the Pallas normaliser as well;
   one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
 """
 
@@ -60,6 +62,8 @@ SETTINGS: dict[str, dict] = {
     "fast-noremat": {**_FAST, "remat": False},
     "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
+    "fast-entity": {**_FAST, "entity_kernel": "pallas"},
+    "fast-pallas-entity": {**_FAST, "normaliser_kernel": "pallas", "entity_kernel": "pallas"},
 }
 SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
 FORWARD_BATCH = 256

@@ -47,10 +47,11 @@ RESUMABLE = (
     "run.eval_interval_episodes",
     "run.init_from",
     "network.normaliser_kernel",
+    "network.entity_kernel",
 )
 """The fields a resumed run may change: how long it trains, how it logs and what it writes at the end (and
 where its first parameters came from, which a resumed run no longer reads, and how the adaptive normaliser's
-MLPs run: the same network either way)."""
+MLPs and the entity path run: the same network either way)."""
 
 
 class Outcome(NamedTuple):

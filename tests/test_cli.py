@@ -86,10 +86,12 @@ def test_resume_refuses_flags_that_change_the_run(smoke_run, capsys):
 
 
 def test_resume_may_change_how_the_normaliser_runs_not_the_network():
-    """``--normaliser-kernel`` is speed only (the same network): a resumed run may change it, not ``--hidden``."""
+    """``--normaliser-kernel`` and ``--entity-kernel`` are speed only (the same network): a resumed run may change
+    them, not ``--hidden``."""
     saved = config.preset("ppo", "smoke")
-    asked = dataclasses.replace(saved, network=dataclasses.replace(saved.network, normaliser_kernel="pallas"))
-    assert driver.resumed_config(saved, asked) is asked
+    for kernel in ("normaliser_kernel", "entity_kernel"):
+        asked = dataclasses.replace(saved, network=dataclasses.replace(saved.network, **{kernel: "pallas"}))
+        assert driver.resumed_config(saved, asked) is asked
     wider = dataclasses.replace(saved, network=dataclasses.replace(saved.network, hidden=64))
     with pytest.raises(ValueError, match=r"--hidden \(the run has 32\)"):
         driver.resumed_config(saved, wider)

@@ -592,6 +592,31 @@ def test_pallas_normaliser_mlp_matches_the_xla_one(d: int, k: int, shape: tuple)
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
 
 
+@pytest.mark.parametrize(("attention", "two_teams"), [("sparse", False), ("dense", True)])
+def test_pallas_entity_kernel_is_the_same_network(attention: str, two_teams: bool) -> None:
+    """``entity_kernel="pallas"`` (the entity encoder inside the attention's fused kernels) has the parameters of
+    "xla" (names, shapes, initial values) and, up to float rounding, its outputs and gradients; the settings it
+    cannot serve are refused with the reason."""
+    fast, ref = _fast_and_reference(attention, two_teams, entity_kernel="pallas")
+    obs = stack_obs([random_obs(90 + i, 6, 9, two_teams=two_teams) for i in range(2)])
+    one = jax.tree.map(lambda x: x[0], obs)
+    params = ref.init(jax.random.key(91), one)
+    for a, b in zip(jax.tree.leaves(fast.init(jax.random.key(91), one)), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert jax.tree.structure(fast.init(jax.random.key(91), one)) == jax.tree.structure(params)
+    _assert_same_outputs_and_gradients(fast, ref, params, obs, atol=1e-5)
+    with pytest.raises(ValueError, match="unknown entity_kernel 'cuda'"):
+        make_network(attention, entity_kernel="cuda")
+    with pytest.raises(ValueError, match="needs fold_entity_attention=True"):
+        make_network(attention, entity_kernel="pallas", fold_entity_attention=False)
+    with pytest.raises(ValueError, match="computes in float32; got dtype bfloat16"):
+        make_network(attention, entity_kernel="pallas", dtype=jnp.bfloat16)
+    from swarm_mjx.learners.ppo import GNNConfig
+
+    with pytest.raises(ValueError, match="--entity-kernel pallas computes in float32, but --activations is bf"):
+        GNNConfig(entity_kernel="pallas", activations="bfloat16").validate()
+
+
 def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
     """``normaliser_kernel="pallas"`` is the same network (parameters, outputs, gradients) as "xla", an unknown
     kernel is refused, and the compiled path lowers through Pallas's Triton backend, its batch folded into one

@@ -5,8 +5,9 @@
 # One call, most wanted first, each step cut to the time left of TOTAL_S (a call may run 600 s). Each step's
 # log and JSON land in a work folder that is packed into ONE tar in $OUT after every step: a call returns at
 # most 8 files, and on 2026-12-20 the JSON files of a 12-file $OUT did not come back.
-#   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas, the same in bfloat16,
-#           soccer-20 sparse, coverage-30 dense and sparsemax, the MLP peer; the normaliser's MLPs alone
+#   PART=1: #15's rows at 4096 envs, throughput only: coverage-30 sparse fast-pallas beside fast-pallas-entity
+#           (the fused entity kernels) and those kernels alone (bench/entity_kernel.py), the same in bfloat16,
+#           soccer-20 sparse, coverage-30 dense (beside fast-entity) and sparsemax, the MLP peer; the normaliser's MLPs alone
 #           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps); after the bf16
 #           row and after dense, bench/hlo_bytes.py: which instructions move the bytes per env step.
 #   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
@@ -34,14 +35,19 @@ TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 Q="--no-peer --no-phases --no-analysis --num-envs 4096"
 if [ "$PART" = 1 ]; then
-  step cov_pallas 120 $TT --scenes coverage --attentions sparse --settings fast-pallas $Q --out "$W/cov_pallas.json"
+  # fast-pallas, then the entity encoder inside the fused entity kernels (new, never compiled by Triton), in one
+  # process: their ratio is a same-run comparison.
+  step cov_pallas 210 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-entity $Q \
+    --out "$W/cov_pallas.json"
+  step entity_kernel 70 python3 bench/entity_kernel.py --samples 4096 --pairs 64 128 --warps 4 8 --stages 1 3 \
+    --precisions tf32 highest --repeat 5 --out "$W/entity_kernel.json"
   step cov_pallas_bf16 120 $TT --scenes coverage --attentions sparse --settings fast-pallas-bf16 $Q \
     --out "$W/cov_pallas_bf16.json"
   # Where the 77 MB per env step go: the forward's and the loss gradient's instructions ranked by bytes.
   step hlo_sparse 100 python3 bench/hlo_bytes.py --scene coverage --attention sparse --setting fast-pallas \
     --out "$W/hlo_sparse.json"
   step soccer 120 $TT --scenes soccer --attentions sparse --settings fast-pallas $Q --out "$W/soccer.json"
-  step cov_dense 120 $TT --scenes coverage --attentions dense --settings fast $Q --out "$W/cov_dense.json"
+  step cov_dense 180 $TT --scenes coverage --attentions dense --settings fast fast-entity $Q --out "$W/cov_dense.json"
   step hlo_dense 80 python3 bench/hlo_bytes.py --scene coverage --attention dense --setting fast \
     --out "$W/hlo_dense.json"
   step cov_sparsemax 100 $TT --scenes coverage --attentions sparsemax --settings fast $Q --out "$W/cov_sparsemax.json"

@@ -48,6 +48,12 @@ class GNNConfig:
     reductions; docs/BENCHMARKS.md, 2026-12-20), else "xla" (on a CPU Pallas only interprets; over several
     GPUs the kernel's sharding is not measured)."""
 
+    entity_kernel: Literal["xla", "pallas"] = "xla"
+    """How the entity encoder and the agent-to-entity attention run: "xla" (the ``[N, M, hidden]`` encodings in
+    memory) or "pallas" (``swarm_mjx.nn.entity_pallas``: fused kernels that recompute the encodings in the
+    backward pass instead of storing them; float32 activations only). The same network and values; a matter of
+    speed, not yet measured on a GPU (so not the default)."""
+
     @property
     def has_adaptive_normaliser(self) -> bool:
         """Whether either attention uses the paper's adaptive normaliser (what ``sparse_init`` and the
@@ -76,6 +82,11 @@ class GNNConfig:
 
     def validate(self) -> None:
         check_positive(self, ("hidden",))
+        if self.entity_kernel == "pallas" and self.activations != "float32":
+            raise ValueError(
+                f"--entity-kernel pallas computes in float32, but --activations is {self.activations}: "
+                "use --activations float32 or --entity-kernel xla"
+            )
 
     def build(self, env) -> SwarmGNN:
         """The GNN for ``env``'s action count; multi-relational (a relation per team pair) where it has teams."""
@@ -89,6 +100,7 @@ class GNNConfig:
             sparse_pool=self.sparse_pool,
             sparse_init=self.sparse_init,
             normaliser_kernel=self.kernel(),
+            entity_kernel=self.entity_kernel,
             entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
         )

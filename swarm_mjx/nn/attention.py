@@ -280,7 +280,11 @@ class MultiHeadAttention(nn.Module):
 
     @nn.compact
     def __call__(
-        self, queries: jax.Array, keys: jax.Array, mask: jax.Array | None = None
+        self,
+        queries: jax.Array,
+        keys: jax.Array,
+        mask: jax.Array | None = None,
+        encoder: tuple[jax.Array, ...] | None = None,
     ) -> tuple[jax.Array, jax.Array]:
         """Attend from queries to keys.
 
@@ -288,6 +292,10 @@ class MultiHeadAttention(nn.Module):
           queries: ``[..., Nq, Dq]``.
           keys: ``[..., Nk, Dk]`` (also the source of the values).
           mask: bool ``[..., Nq, Nk]`` (broadcastable); True where query i may attend to key j.
+          encoder: with ``fold`` and one query per row (``Nq = 1``): the parameters ``(w1, b1, w2, b2)`` of a
+            two-layer ReLU encoder whose outputs are the keys; ``keys`` are then its inputs ``[..., Nk, F]`` and
+            the encoder runs inside the fused Pallas kernels of ``swarm_mjx.nn.entity_pallas``, its
+            ``[..., Nk, Dk]`` outputs never stored (float32 only). The same function as encoding first.
 
         Returns:
           ``(out [..., Nq, qkv_dim], weights [..., H, Nq, Nk])``; a query with no allowed key gets
@@ -305,6 +313,8 @@ class MultiHeadAttention(nn.Module):
             return nn.Dense(self.qkv_dim, use_bias=False, dtype=self.dtype, name=name)
 
         q = heads(dense("query")(queries))
+        if encoder is not None:
+            return self._encoded(q, keys, mask, encoder, heads, head_dim)
         if self.fold:
             keys = jnp.asarray(keys, self.dtype) if self.dtype is not None else keys
             w_k = heads(_Kernel(self.qkv_dim, name="key")(keys.shape[-1])).astype(keys.dtype)  # [Dk, H, dh]
@@ -325,6 +335,32 @@ class MultiHeadAttention(nn.Module):
             out = jnp.einsum("...qhe,ehd->...qhd", pooled, w_v)
         else:
             out = jnp.einsum("...hqk,...khd->...qhd", weights.astype(v.dtype), v)
+        return out.reshape(*out.shape[:-2], self.qkv_dim), weights
+
+    def _encoded(self, q, entities, mask, encoder, heads, head_dim) -> tuple[jax.Array, jax.Array]:
+        """The folded attention over keys that ``encoder`` makes of ``entities``, in the fused kernels."""
+        from swarm_mjx.nn import entity_pallas
+
+        if not self.fold or q.shape[-3] != 1:
+            raise ValueError(
+                f"MultiHeadAttention: an encoder runs in the fused kernels only with fold=True and one query per "
+                f"row; got fold={self.fold} and {q.shape[-3]} queries"
+            )
+        if self.dtype is not None and jnp.dtype(self.dtype) != jnp.float32:
+            raise ValueError(f"MultiHeadAttention: the fused entity kernels compute in float32; dtype {self.dtype}")
+        kw = {"precision": entity_pallas.default_precision()}
+        w_k = heads(_Kernel(self.qkv_dim, name="key")(encoder[2].shape[-1]))  # [Dk, H, dh]
+        w_v = heads(_Kernel(self.qkv_dim, name="value")(encoder[2].shape[-1]))
+        q_keyspace = jnp.einsum("...qhd,ehd->...qhe", q, w_k)[..., 0, :, :]  # [..., H, Dk]
+        logits = entity_pallas.encoded_logits(entities, *encoder, q_keyspace, **kw)[..., None, :]  # [..., H, 1, Nk]
+        logits = logits / math.sqrt(head_dim)
+        if mask is None:
+            mask = jnp.ones(logits.shape, bool)
+        else:
+            mask = jnp.broadcast_to(jnp.expand_dims(jnp.asarray(mask, bool), -3), logits.shape)
+        weights = self._normalise(logits, mask)
+        pooled = entity_pallas.encoded_pool(entities, *encoder, weights[..., 0, :], **kw)[..., None, :, :]
+        out = jnp.einsum("...qhe,ehd->...qhd", pooled, w_v)
         return out.reshape(*out.shape[:-2], self.qkv_dim), weights
 
     def _normalise(self, logits: jax.Array, mask: jax.Array) -> jax.Array:

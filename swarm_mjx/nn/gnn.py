@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from swarm_mjx.nn.attention import (
+    KERNELS,
     MultiHeadAttention,
     RelationalAttention,
     check_attention,
@@ -31,7 +32,7 @@ from swarm_mjx.nn.attention import (
     relation_masks,
 )
 
-__all__ = ["MLP", "SwarmGNN", "attention_sparsity", "make_network"]
+__all__ = ["MLP", "SwarmGNN", "attention_sparsity", "check_entity_kernel", "make_network"]
 
 _RELU_GAIN = 2.0**0.5
 
@@ -59,6 +60,30 @@ class MLP(nn.Module):
         return x
 
 
+class _MLPParams(nn.Module):
+    """The parameters of a bias-carrying ``MLP(features)`` (same names, shapes and initialisers), not applied:
+    ``((kernel, bias), ...)`` per layer, for a kernel that runs the MLP itself."""
+
+    features: Sequence[int]
+
+    @nn.compact
+    def __call__(self, d_in: int) -> tuple[tuple[jax.Array, jax.Array], ...]:
+        layers = []
+        for i, width in enumerate(self.features):
+            layers.append(_DenseParams(width, name=f"Dense_{i}")(d_in))
+            d_in = width
+        return tuple(layers)
+
+
+class _DenseParams(nn.Module):
+    features: int
+
+    @nn.compact
+    def __call__(self, d_in: int) -> tuple[jax.Array, jax.Array]:
+        kernel = self.param("kernel", nn.initializers.orthogonal(_RELU_GAIN), (d_in, self.features))
+        return kernel, self.param("bias", nn.initializers.zeros_init(), (self.features,))
+
+
 class SwarmGNN(nn.Module):
     """Policy and value network over one environment's agents.
 
@@ -75,6 +100,10 @@ class SwarmGNN(nn.Module):
         entity encodings to keys and values (``MultiHeadAttention.fold``): the same function, about a
         third of the forward FLOPs at coverage-30.
       remat: recompute the adaptive normaliser's hidden layers in the backward pass (same gradients).
+      entity_kernel: how the entity encoder and the agent-to-entity attention's two contractions run: "xla"
+        (the encodings ``[N, M, hidden]`` in memory) or "pallas" (``swarm_mjx.nn.entity_pallas``: fused kernels
+        that recompute the encodings in the backward pass and never store them; needs
+        ``fold_entity_attention`` and float32 activations). The same parameters and values.
       normaliser_kernel: how the adaptive normaliser's MLPs run: "xla" (jnp; ``remat`` picks the backward) or
         "pallas" (one fused Pallas kernel per pass, always recomputing; ``ScalarMLP.kernel``). Same values.
       entity_attention: the agent-to-entity attention's normaliser; None: the same as ``attention`` (the
@@ -98,6 +127,7 @@ class SwarmGNN(nn.Module):
     fold_entity_attention: bool = True
     remat: bool = True
     normaliser_kernel: str = "xla"
+    entity_kernel: str = "xla"
     entity_attention: str | None = None
     sparse_pool: str = "sum"
     sparse_init: str = "paper"
@@ -131,6 +161,7 @@ class SwarmGNN(nn.Module):
         check_pool(self.sparse_pool)
         check_sparse_init(self.sparse_init)
         check_kernel(self.normaliser_kernel)
+        check_entity_kernel(self.entity_kernel, self.fold_entity_attention, self.dtype)
         entity_normaliser = check_attention(self.entity_attention or self.attention)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
@@ -143,7 +174,11 @@ class SwarmGNN(nn.Module):
         width = (self.hidden, self.hidden)
         dt = self.dtype
         u = MLP(width, dtype=dt, name="agent_encoder")(x_self)  # [N, D]
-        ent = MLP(width, dtype=dt, name="entity_encoder")(entities)  # [N, M, D]
+        if self.entity_kernel == "pallas":  # the encoder runs inside the attention's kernels
+            (w1, b1), (w2, b2) = _MLPParams(width, name="entity_encoder")(entities.shape[-1])
+            ent, encoder = entities, (w1, b1, w2, b2)
+        else:
+            ent, encoder = MLP(width, dtype=dt, name="entity_encoder")(entities), None  # [N, M, D]
         ent_att = MultiHeadAttention(
             entity_normaliser,
             self.qkv_dim,
@@ -156,7 +191,7 @@ class SwarmGNN(nn.Module):
             normaliser_kernel=self.normaliser_kernel,
             name="entity_attention",
         )
-        e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :])  # [N, 1, D], [N, H, 1, M]
+        e, w_ent = ent_att(u[:, None, :], ent, entity_mask[:, None, :], encoder)  # [N, 1, D], [N, H, 1, M]
         h = MLP(width, dtype=dt, name="f_mp")(jnp.concatenate([u, e[:, 0]], axis=-1))
 
         # One attention module and one update MLP, called every hop: parameters are shared across hops.
@@ -194,6 +229,18 @@ class SwarmGNN(nn.Module):
         return logits, value, aux
 
 
+def check_entity_kernel(kernel: str, fold: bool, dtype: Any) -> str:
+    """Return ``kernel`` if it names a way to run the entity path that fits ``fold`` and ``dtype``, else raise a
+    ValueError saying what was expected."""
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown entity_kernel {kernel!r}; valid: {', '.join(KERNELS)}")
+    if kernel == "pallas" and not fold:
+        raise ValueError("entity_kernel='pallas' needs fold_entity_attention=True (the kernels fold the keys)")
+    if kernel == "pallas" and dtype is not None and jnp.dtype(dtype) != jnp.float32:
+        raise ValueError(f"entity_kernel='pallas' computes in float32; got dtype {jnp.dtype(dtype)} (use 'xla')")
+    return kernel
+
+
 def attention_sparsity(weights: jax.Array, mask: jax.Array) -> jax.Array:
     """Fraction of exact zeros among allowed entries.
 
@@ -219,6 +266,7 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
     check_pool(kw.get("sparse_pool", "sum"))
     check_sparse_init(kw.get("sparse_init", "paper"))
     check_kernel(kw.get("normaliser_kernel", "xla"))
+    check_entity_kernel(kw.get("entity_kernel", "xla"), kw.get("fold_entity_attention", True), kw.get("dtype"))
     if kw.get("entity_attention") is not None:
         check_attention(kw["entity_attention"])
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}

@@ -39,8 +39,8 @@ if [ "$PART" = 1 ]; then
   # process: their ratio is a same-run comparison.
   step cov_pallas 210 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-entity $Q \
     --out "$W/cov_pallas.json"
-  step entity_kernel 70 python3 bench/entity_kernel.py --samples 4096 --pairs 64 128 --warps 4 8 --stages 1 3 \
-    --precisions tf32 highest --repeat 5 --out "$W/entity_kernel.json"
+  step entity_kernel 70 python3 bench/entity_kernel.py --samples 4096 --ops attention logits --pairs 128 64 \
+    --warps 4 8 --stages 1 --precisions tf32 --repeat 5 --out "$W/entity_kernel.json"
   step cov_pallas_bf16 120 $TT --scenes coverage --attentions sparse --settings fast-pallas-bf16 $Q \
     --out "$W/cov_pallas_bf16.json"
   # Where the 77 MB per env step go: the forward's and the loss gradient's instructions ranked by bytes.

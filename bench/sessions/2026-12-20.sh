@@ -10,6 +10,7 @@
 #           soccer-20 sparse, coverage-30 dense (beside fast-entity) and sparsemax, the MLP peer; the normaliser's MLPs alone
 #           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps); after the bf16
 #           row and after dense, bench/hlo_bytes.py: which instructions move the bytes per env step.
+#   PART=mini: for a call of under 3 minutes, bench/entity_kernel.py's composite op, then fast-pallas-entity.
 #   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
 #           the env profile at n = 300; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
@@ -34,7 +35,12 @@ step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and th
 TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
 Q="--no-peer --no-phases --no-analysis --num-envs 4096"
-if [ "$PART" = 1 ]; then
+if [ "$PART" = mini ]; then  # a call of under 3 minutes: the entity kernels alone beside XLA, then one row
+  step entity_kernel 70 python3 bench/entity_kernel.py --samples 4096 --ops attention --pairs 128 \
+    --warps 4 8 --stages 1 --precisions tf32 --repeat 5 --out "$W/entity_kernel.json"
+  step cov_entity 150 $TT --scenes coverage --attentions sparse --settings fast-pallas-entity $Q \
+    --out "$W/cov_entity.json"
+elif [ "$PART" = 1 ]; then
   # fast-pallas, then the entity encoder inside the fused entity kernels (new, never compiled by Triton), in one
   # process: their ratio is a same-run comparison.
   step cov_pallas 210 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-entity $Q \

@@ -80,11 +80,17 @@ class EnvConfig:
     the mass matrix, the motion axes and the actuator moments do not depend on the positions
     (``tests/test_env.py`` holds the two pipelines to each other bitwise). 'auto' (default): 'velocity'
     where the model allows it (not with ``contact='mjx'``), else 'full'."""
-    substep_unroll: int = 1
-    """Unroll factor of the substep loop (XLA may fuse across unrolled substeps; same results)."""
-    assignment_unroll: int = 1
+    substep_unroll: int | str = "auto"
+    """Unroll factor of the substep loop (XLA may fuse across unrolled substeps; same results). 'auto'
+    (default): every substep (``EnvConfig.unrolls``). With the velocity pipeline a 2-core CPU measured 1.09x and
+    1.17x (2026-12-20, coverage-30, B = 64, two runs; 1.18x on 2026-12-14), compiling no slower; with the full
+    pipeline 1.00x, compiling 1.35x longer."""
+    assignment_unroll: int | str = "auto"
     """Solver steps per loop trip of the optimal assignment (coverage, formation); same results for any
-    value (``swarm_mjx.assign``)."""
+    value (``swarm_mjx.assign``). 'auto' (default): 8 where JAX runs on a GPU, 1 elsewhere
+    (``EnvConfig.unrolls``). On an H200 (2026-12-15, coverage-30, B = 4096) the velocity pipeline with both
+    unrolls made 0.612M env steps/s against 0.360M without them (0.793M with the warm start); on a 2-core CPU
+    ``assignment_unroll=8`` is 0.96x and compiles 1.6x longer (docs/BENCHMARKS.md)."""
     assignment_warm_start: bool = True
     """Start each step's optimal assignment from the previous step's dual potentials (carried in
     ``info['assign_duals']``; ``info['assign_warm']`` is False, a cold start, on an episode's first step).
@@ -100,8 +106,11 @@ class EnvConfig:
 
     def validate(self) -> None:
         """ValueError naming the first field out of its valid range (scene configs add their own fields)."""
-        for name in ("n_agents", "episode_length", "substeps", "substep_unroll", "assignment_unroll"):
+        for name in ("n_agents", "episode_length", "substeps"):
             check_number(self, name, (">=", 1), integer=True)
+        for name in ("substep_unroll", "assignment_unroll"):
+            if getattr(self, name) != "auto":
+                check_number(self, name, (">=", 1), integer=True)
         check_number(self, "max_geom_pairs", (">=", 0), integer=True)
         check_bool(self, "continuous_actions")
         check_bool(self, "assignment_warm_start")
@@ -117,6 +126,13 @@ class EnvConfig:
         check_choice(self, "jacobian", ("sparse", "dense", "auto"))
         check_choice(self, "pipeline", ("auto", "full", "velocity"))
         check_choice(self, "assignment_impl", ("jax", "pallas"))
+
+    def unrolls(self, backend: str | None = None) -> tuple[int, int]:
+        """``(substep_unroll, assignment_unroll)`` with 'auto' resolved for ``backend`` (default: the one JAX
+        runs on now): ``(substeps, 8)`` on a GPU, ``(substeps, 1)`` elsewhere."""
+        gpu = (backend or jax.default_backend()) == "gpu"
+        sub = self.substeps if self.substep_unroll == "auto" else self.substep_unroll
+        return sub, self.assignment_unroll if self.assignment_unroll != "auto" else (8 if gpu else 1)
 
     @property
     def timestep(self) -> float:
@@ -392,7 +408,7 @@ class SwarmEnv:
                 return mjx.euler(m, d.replace(qacc=d.qacc_smooth))
 
         if not listed:
-            data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: advance(d), data, unroll=cfg.substep_unroll)
+            data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: advance(d), data, unroll=cfg.unrolls()[0])
             return data, (jnp.float32(0.0) if cfg.contact_pairs == "neighbours" else None)
 
         def substep(_, carry):  # and the distance each body covered, for the list's guarantee
@@ -401,7 +417,7 @@ class SwarmEnv:
             return d, travel + jnp.linalg.norm(d.qvel[self._body_dof], axis=-1) * cfg.timestep
 
         travel0 = jnp.zeros(len(self._body_radius), data.qvel.dtype)
-        data, travel = jax.lax.fori_loop(0, cfg.substeps, substep, (data, travel0), unroll=cfg.substep_unroll)
+        data, travel = jax.lax.fori_loop(0, cfg.substeps, substep, (data, travel0), unroll=cfg.unrolls()[0])
         # A pair left out had a gap of at least the margin; it can have touched only if its bodies together
         # travelled that far.
         unsafe = (overflow > 0) | (2 * jnp.max(travel) >= cfg.contact_margin)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -53,6 +55,7 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"pipeline": "warp"}, "pipeline must be"),
         ("coverage", {"substep_unroll": 0}, "substep_unroll"),
         ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
+        ("coverage", {"substep_unroll": "fast"}, "substep_unroll"),
         ("coverage", {"assignment_impl": "cuda"}, "assignment_impl must be one of 'jax', 'pallas'"),
         ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
         # Non-physical numbers: each names the field and its valid range.
@@ -581,3 +584,14 @@ def test_contact_neighbours_step_as_every_pair_and_flag_what_they_cannot_guarant
     assert float(jax.jit(crowd.step)(s, random_actions(key, crowd)).metrics["contact_list_unsafe"]) == 1.0
     with pytest.raises(ValueError, match="contact_pairs"):
         swarm_mjx.make("coverage", contact_pairs="grid")
+
+
+def test_unrolls_auto_is_per_backend_and_explicit_values_stay():
+    """'auto' (the default) unrolls every substep, and 8 assignment steps on a GPU only; a number given is kept
+    on every backend."""
+    cfg = swarm_mjx.make("coverage", n_agents=3).config
+    assert (cfg.substep_unroll, cfg.assignment_unroll) == ("auto", "auto")
+    assert cfg.unrolls("gpu") == (cfg.substeps, 8)
+    assert cfg.unrolls("cpu") == (cfg.substeps, 1) == cfg.unrolls()  # this machine runs JAX on the CPU
+    given = dataclasses.replace(cfg, substep_unroll=5, assignment_unroll=2)
+    assert given.unrolls("gpu") == given.unrolls("cpu") == (5, 2)

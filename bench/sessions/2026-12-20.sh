@@ -11,7 +11,7 @@
 #           (bench/normaliser_mlp.py: XLA against the Pallas kernel's block sizes and warps); after the bf16
 #           row and after dense, bench/hlo_bytes.py: which instructions move the bytes per env step.
 #   PART=mini: for a call of under 3 minutes, bench/entity_kernel.py's composite op, then fast-pallas-entity.
-#   PART=2: the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
+#   PART=2: the env main suite with the new per-backend unroll defaults (#19), the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
 #           the env profile at n = 300; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -62,6 +62,9 @@ elif [ "$PART" = 1 ]; then
   step mlp_kernel 90 python3 bench/normaliser_mlp.py --samples 4096 --blocks 128 256 512 --warps 4 8 \
     --out "$W/normaliser_mlp.json"
 else
+  # #19's deliverable 1: the env defaults now unroll on a GPU (EnvConfig.unrolls: every substep, 8 assignment
+  # steps), beside JaxMARL in the same process.
+  step env_main 150 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"
   step analysis 240 $TT --scenes soccer coverage --attentions sparse dense --settings fast-pallas --num-envs 4096 \
     --no-peer --out "$W/analysis.json"
   step pallas_assign 150 python3 bench/env_throughput.py --suites levers --steps 50 --out "$W/env_pallas.json" \

@@ -56,7 +56,8 @@ def _batched_solver(shape: tuple[int, ...], config):
             return assigned.reshape(lead), duals.reshape(lead)
 
         return solve
-    solve = lambda c, v: assign.assignment_cost_warm(c, v, config.assignment_unroll)[1:]
+    unroll = config.unrolls()[1]
+    solve = lambda c, v: assign.assignment_cost_warm(c, v, unroll)[1:]
     for _ in range(len(shape) - 2):
         solve = jax.vmap(solve)
     return solve

@@ -82,9 +82,10 @@ class EnvConfig:
     where the model allows it (not with ``contact='mjx'``), else 'full'."""
     substep_unroll: int | str = "auto"
     """Unroll factor of the substep loop (XLA may fuse across unrolled substeps; same results). 'auto'
-    (default): every substep (``EnvConfig.unrolls``). With the velocity pipeline a 2-core CPU measured 1.09x and
-    1.17x (2026-12-20, coverage-30, B = 64, two runs; 1.18x on 2026-12-14), compiling no slower; with the full
-    pipeline 1.00x, compiling 1.35x longer."""
+    (default): every substep where JAX runs on a GPU, 1 elsewhere (``EnvConfig.unrolls``). On a 2-core CPU the
+    env alone steps 1.09x-1.17x faster unrolled (velocity pipeline, coverage-30, B = 64), but a PPO update's
+    compile takes 1.1-1.2x longer (coverage-3, 30.5-32.7 s against 33.1-39.2 s), and on the CPU training is
+    the network's time and the tests' time is compiling: so 1 there."""
     assignment_unroll: int | str = "auto"
     """Solver steps per loop trip of the optimal assignment (coverage, formation); same results for any
     value (``swarm_mjx.assign``). 'auto' (default): 8 where JAX runs on a GPU, 1 elsewhere
@@ -129,9 +130,9 @@ class EnvConfig:
 
     def unrolls(self, backend: str | None = None) -> tuple[int, int]:
         """``(substep_unroll, assignment_unroll)`` with 'auto' resolved for ``backend`` (default: the one JAX
-        runs on now): ``(substeps, 8)`` on a GPU, ``(substeps, 1)`` elsewhere."""
+        runs on now): ``(substeps, 8)`` on a GPU, ``(1, 1)`` elsewhere."""
         gpu = (backend or jax.default_backend()) == "gpu"
-        sub = self.substeps if self.substep_unroll == "auto" else self.substep_unroll
+        sub = self.substep_unroll if self.substep_unroll != "auto" else (self.substeps if gpu else 1)
         return sub, self.assignment_unroll if self.assignment_unroll != "auto" else (8 if gpu else 1)
 
     @property

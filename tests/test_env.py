@@ -587,11 +587,11 @@ def test_contact_neighbours_step_as_every_pair_and_flag_what_they_cannot_guarant
 
 
 def test_unrolls_auto_is_per_backend_and_explicit_values_stay():
-    """'auto' (the default) unrolls every substep, and 8 assignment steps on a GPU only; a number given is kept
-    on every backend."""
+    """'auto' (the default) unrolls every substep and 8 assignment steps on a GPU, nothing elsewhere; a number
+    given is kept on every backend."""
     cfg = swarm_mjx.make("coverage", n_agents=3).config
     assert (cfg.substep_unroll, cfg.assignment_unroll) == ("auto", "auto")
     assert cfg.unrolls("gpu") == (cfg.substeps, 8)
-    assert cfg.unrolls("cpu") == (cfg.substeps, 1) == cfg.unrolls()  # this machine runs JAX on the CPU
+    assert cfg.unrolls("cpu") == (1, 1) == cfg.unrolls()  # this machine runs JAX on the CPU
     given = dataclasses.replace(cfg, substep_unroll=5, assignment_unroll=2)
     assert given.unrolls("gpu") == given.unrolls("cpu") == (5, 2)

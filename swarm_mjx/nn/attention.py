@@ -21,6 +21,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from swarm_mjx.nn import entity_pallas
 from swarm_mjx.nn.sparsemax import masked_softmax, sparsemax
 
 __all__ = [
@@ -339,8 +340,6 @@ class MultiHeadAttention(nn.Module):
 
     def _encoded(self, q, entities, mask, encoder, heads, head_dim) -> tuple[jax.Array, jax.Array]:
         """The folded attention over keys that ``encoder`` makes of ``entities``, in the fused kernels."""
-        from swarm_mjx.nn import entity_pallas
-
         if not self.fold or q.shape[-3] != 1:
             raise ValueError(
                 f"MultiHeadAttention: an encoder runs in the fused kernels only with fold=True and one query per "

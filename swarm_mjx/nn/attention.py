@@ -315,13 +315,20 @@ class MultiHeadAttention(nn.Module):
 
         q = heads(dense("query")(queries))
         if encoder is not None:
-            return self._encoded(q, keys, mask, encoder, heads, head_dim)
+            self._check_encoder(q)
+            kernel_kw = {"precision": entity_pallas.default_precision()}
         if self.fold:
-            keys = jnp.asarray(keys, self.dtype) if self.dtype is not None else keys
-            w_k = heads(_Kernel(self.qkv_dim, name="key")(keys.shape[-1])).astype(keys.dtype)  # [Dk, H, dh]
-            w_v = heads(_Kernel(self.qkv_dim, name="value")(keys.shape[-1])).astype(keys.dtype)
+            if encoder is None and self.dtype is not None:
+                keys = jnp.asarray(keys, self.dtype)
+            d_k = keys.shape[-1] if encoder is None else encoder[2].shape[-1]  # the encodings' width
+            w_k = heads(_Kernel(self.qkv_dim, name="key")(d_k)).astype(keys.dtype)  # [Dk, H, dh]
+            w_v = heads(_Kernel(self.qkv_dim, name="value")(d_k)).astype(keys.dtype)
             q_keyspace = jnp.einsum("...qhd,ehd->...qhe", q.astype(keys.dtype), w_k)
-            logits = jnp.einsum("...qhe,...ke->...hqk", q_keyspace, keys)
+            if encoder is None:
+                logits = jnp.einsum("...qhe,...ke->...hqk", q_keyspace, keys)
+            else:  # keys are the encoder's inputs; one query per row: [..., H, Dk] in, [..., H, 1, Nk] out
+                logits = entity_pallas.encoded_logits(keys, *encoder, q_keyspace[..., 0, :, :], **kernel_kw)
+                logits = logits[..., None, :]
         else:
             k, v = heads(dense("key")(keys)), heads(dense("value")(keys))
             logits = jnp.einsum("...qhd,...khd->...hqk", q, k)
@@ -332,14 +339,17 @@ class MultiHeadAttention(nn.Module):
             mask = jnp.broadcast_to(jnp.expand_dims(jnp.asarray(mask, bool), -3), logits.shape)
         weights = self._normalise(logits, mask)
         if self.fold:
-            pooled = jnp.einsum("...hqk,...ke->...qhe", weights.astype(keys.dtype), keys)
+            if encoder is None:
+                pooled = jnp.einsum("...hqk,...ke->...qhe", weights.astype(keys.dtype), keys)
+            else:
+                pooled = entity_pallas.encoded_pool(keys, *encoder, weights[..., 0, :], **kernel_kw)[..., None, :, :]
             out = jnp.einsum("...qhe,ehd->...qhd", pooled, w_v)
         else:
             out = jnp.einsum("...hqk,...khd->...qhd", weights.astype(v.dtype), v)
         return out.reshape(*out.shape[:-2], self.qkv_dim), weights
 
-    def _encoded(self, q, entities, mask, encoder, heads, head_dim) -> tuple[jax.Array, jax.Array]:
-        """The folded attention over keys that ``encoder`` makes of ``entities``, in the fused kernels."""
+    def _check_encoder(self, q: jax.Array) -> None:
+        """What an ``encoder`` needs: the folded form, one query per row and float32 activations."""
         if not self.fold or q.shape[-3] != 1:
             raise ValueError(
                 f"MultiHeadAttention: an encoder runs in the fused kernels only with fold=True and one query per "
@@ -347,20 +357,6 @@ class MultiHeadAttention(nn.Module):
             )
         if self.dtype is not None and jnp.dtype(self.dtype) != jnp.float32:
             raise ValueError(f"MultiHeadAttention: the fused entity kernels compute in float32; dtype {self.dtype}")
-        kw = {"precision": entity_pallas.default_precision()}
-        w_k = heads(_Kernel(self.qkv_dim, name="key")(encoder[2].shape[-1]))  # [Dk, H, dh]
-        w_v = heads(_Kernel(self.qkv_dim, name="value")(encoder[2].shape[-1]))
-        q_keyspace = jnp.einsum("...qhd,ehd->...qhe", q, w_k)[..., 0, :, :]  # [..., H, Dk]
-        logits = entity_pallas.encoded_logits(entities, *encoder, q_keyspace, **kw)[..., None, :]  # [..., H, 1, Nk]
-        logits = logits / math.sqrt(head_dim)
-        if mask is None:
-            mask = jnp.ones(logits.shape, bool)
-        else:
-            mask = jnp.broadcast_to(jnp.expand_dims(jnp.asarray(mask, bool), -3), logits.shape)
-        weights = self._normalise(logits, mask)
-        pooled = entity_pallas.encoded_pool(entities, *encoder, weights[..., 0, :], **kw)[..., None, :, :]
-        out = jnp.einsum("...qhe,ehd->...qhd", pooled, w_v)
-        return out.reshape(*out.shape[:-2], self.qkv_dim), weights
 
     def _normalise(self, logits: jax.Array, mask: jax.Array) -> jax.Array:
         if self.attention == "dense":

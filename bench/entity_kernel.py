@@ -24,15 +24,13 @@ table, writes JSON (after every row). Example (one GPU):
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import time
-from datetime import date
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from benchlib import Rows, cost, time_call
 
 from swarm_mjx.nn.entity_pallas import (
     PRECISIONS,
@@ -43,21 +41,6 @@ from swarm_mjx.nn.entity_pallas import (
 )
 
 OPS = ("logits", "pool", "attention")
-
-
-def _time(fn, *args, repeat: int) -> float:
-    jax.block_until_ready(fn(*args))  # compile and warm
-    t0 = time.perf_counter()
-    for _ in range(repeat):
-        out = fn(*args)
-    jax.block_until_ready(out)
-    return (time.perf_counter() - t0) / repeat
-
-
-def _bytes(fn, *args) -> float:
-    cost = fn.lower(*args).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost  # older JAX: one dict per device
-    return float(cost.get("bytes accessed", float("nan")))
 
 
 def _program(op: str, logits_fn, pool_fn, heads: int, width: int):
@@ -83,10 +66,10 @@ def measure(op: str, name: str, fns, args, c, heads: int, width: int, repeat: in
         "op": op,
         "impl": name,
         "envs": envs,
-        "forward_ms": _time(fwd, *args, repeat=repeat) * 1e3,
-        "grad_ms": _time(grad, *args, repeat=repeat) * 1e3,
-        "forward_kb_per_env": _bytes(fwd, *args) / envs / 1e3,
-        "grad_kb_per_env": _bytes(grad, *args) / envs / 1e3,
+        "forward_ms": time_call(fwd, *args, repeat=repeat) * 1e3,
+        "grad_ms": time_call(grad, *args, repeat=repeat) * 1e3,
+        "forward_kb_per_env": cost(fwd, *args)[1] / envs / 1e3,
+        "grad_kb_per_env": cost(grad, *args)[1] / envs / 1e3,
     }
 
 
@@ -109,15 +92,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("bench/results/entity_kernel.json"))
     args = p.parse_args()
     on_gpu = jax.default_backend() == "gpu"
-    meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
-    meta["argv"] = vars(args) | {"out": str(args.out)}
-    print(meta, flush=True)
-    rows = []
-
-    def save() -> None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-
+    table = Rows(args)
     rng = np.random.default_rng(0)
     b, n, m, f, d, h = args.samples, args.n_agents, args.n_entities, args.features, args.width, args.heads
 
@@ -153,19 +128,23 @@ def main() -> None:
     print(f"{'op':9s} {'impl':34s} {'fwd ms':>8s} {'grad ms':>8s} {'fwd KB/env':>10s} {'grad KB/env':>11s}")
     for op in args.ops:
         for name, fns in impls:
-            try:
-                r = measure(op, name, fns, (e, *weights, ys[op]), cots[op], h, d, args.repeat)
-            except Exception as err:  # noqa: BLE001 -- a failing row (a setting Triton refuses) must not lose the rest
-                r = {"op": op, "impl": name, "error": repr(err)[:400]}
-                print(f"{op:9s} {name:34s} ERROR {r['error'][:150]}", flush=True)
-            else:
-                print(
-                    f"{op:9s} {name:34s} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
-                    f"{r['forward_kb_per_env']:10.1f} {r['grad_kb_per_env']:11.1f}",
-                    flush=True,
-                )
-            rows.append(r)
-            save()
+            table.add(
+                {"op": op, "impl": name},
+                f"{op:9s} {name:34s}",
+                lambda r: (
+                    f"{r['forward_ms']:8.2f} {r['grad_ms']:8.2f} {r['forward_kb_per_env']:10.1f} "
+                    f"{r['grad_kb_per_env']:11.1f}"
+                ),
+                measure,
+                op,
+                name,
+                fns,
+                (e, *weights, ys[op]),
+                cots[op],
+                h,
+                d,
+                args.repeat,
+            )
     print(f"wrote {args.out}")
 
 

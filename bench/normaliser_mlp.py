@@ -19,28 +19,17 @@ default there). Prints a table, writes JSON. Example (one GPU):
 from __future__ import annotations
 
 import argparse
-import json
-import time
-from datetime import date
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from benchlib import Rows, time_call
 
 from swarm_mjx.nn.attention import _relu_mlp, relu_mlp
 from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas
 
 MLPS = {"psi": (2, 64), "phi": (1, 16)}
-
-
-def _time(fn, *args, repeat: int) -> float:
-    jax.block_until_ready(fn(*args))  # compile and warm
-    t0 = time.perf_counter()
-    for _ in range(repeat):
-        out = fn(*args)
-    jax.block_until_ready(out)
-    return (time.perf_counter() - t0) / repeat
 
 
 def measure(name: str, mlp, x, w, repeat: int) -> dict:
@@ -50,8 +39,8 @@ def measure(name: str, mlp, x, w, repeat: int) -> dict:
         out, vjp = jax.vjp(mlp, x, *w)
         return out, vjp(jnp.ones_like(out))
 
-    t_fwd = _time(fwd, x, *w, repeat=repeat)
-    t_grad = _time(jax.jit(grads), x, *w, repeat=repeat)
+    t_fwd = time_call(fwd, x, *w, repeat=repeat)
+    t_grad = time_call(jax.jit(grads), x, *w, repeat=repeat)
     elems = x.size // x.shape[-1]
     fwd_bytes = 4 * (x.size + elems)  # x in, the output out
     grad_bytes = 4 * (2 * x.size + 2 * elems)  # x and g in, the output and g_x out
@@ -78,15 +67,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("bench/results/normaliser_mlp.json"))
     args = p.parse_args()
     on_cpu = jax.default_backend() == "cpu"
-    meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
-    meta["argv"] = vars(args) | {"out": str(args.out)}
-    print(meta, flush=True)
-    rows = []
-
-    def save() -> None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
-
+    table = Rows(args)
     rng = np.random.default_rng(0)
     head = f"{'mlp':4s} {'impl':18s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
     print(f"{head} {'fwd TB/s':>8s} {'grad TB/s':>9s}")
@@ -106,19 +87,20 @@ def main() -> None:
                         )
                     )
         for name, fn in impls:
-            try:
-                r = {"mlp": mlp_name, **measure(name, fn, x, w, args.repeat)}
-            except Exception as e:  # noqa: BLE001 -- a failing row (a block Triton refuses) must not lose the rest
-                r = {"mlp": mlp_name, "impl": name, "error": repr(e)[:400]}
-                print(f"{mlp_name:4s} {name:18s} ERROR {r['error'][:150]}", flush=True)
-            else:
-                print(
-                    f"{mlp_name:4s} {name:18s} {r['elements']:10d} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
-                    f"{r['forward_min_tb_s']:8.2f} {r['grad_min_tb_s']:9.2f}",
-                    flush=True,
-                )
-            rows.append(r)
-            save()
+            table.add(
+                {"mlp": mlp_name, "impl": name},
+                f"{mlp_name:4s} {name:18s}",
+                lambda r: (
+                    f"{r['elements']:10d} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
+                    f"{r['forward_min_tb_s']:8.2f} {r['grad_min_tb_s']:9.2f}"
+                ),
+                measure,
+                name,
+                fn,
+                x,
+                w,
+                args.repeat,
+            )
     print(f"wrote {args.out}")
 
 

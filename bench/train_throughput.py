@@ -42,6 +42,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
+from benchlib import cost
 
 import swarm_mjx
 from swarm_mjx import acting, ppo
@@ -101,13 +102,6 @@ def sparsemax_sorted(sort: bool):
         yield
     finally:
         _SPARSEMAX.PAIRWISE_MAX_D = old
-
-
-def _cost(fn, *args) -> tuple[float, float]:
-    """(FLOPs, bytes accessed) of ``fn`` compiled for this backend, from XLA's cost analysis."""
-    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
-    cost = cost[0] if isinstance(cost, list) else cost
-    return float(cost.get("flops", float("nan"))), float(cost.get("bytes accessed", float("nan")))
 
 
 def _timed(fn, *args, repeat: int = 1, warm: bool = False):
@@ -211,19 +205,19 @@ def measure(scene: str, attention: str, setting: str, num_envs: int, args, parti
         if args.analysis:
             # FLOPs of one un-looped forward (one env) and of the loss gradient over one minibatch.
             one_obs = jax.tree.map(lambda x: x[0], state.env_state.obs)
-            fwd = _cost(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)[0]
+            fwd = cost(lambda p, o: net.apply(p, o)[:2], state.params, one_obs)[0]
             # Memory traffic of a forward over a batch of envs (over one env, the parameters' reads would
             # count once per env): bytes per env, as XLA's fusion for this backend has them.
             fb = min(num_envs, FORWARD_BATCH)
             some_obs = jax.tree.map(lambda x: x[:fb], state.env_state.obs)
-            fwd_bytes = _cost(jax.vmap(lambda p, o: net.apply(p, o)[:2], (None, 0)), state.params, some_obs)[1] / fb
+            fwd_bytes = cost(jax.vmap(lambda p, o: net.apply(p, o)[:2], (None, 0)), state.params, some_obs)[1] / fb
             stage("forward cost analysed")
             (runner, traj, _), t_collect = _timed(tr.phases.collect, state)
             batch, t_gae = _timed(tr.phases.advantages, traj)
             t_learn = _timed(tr.phases.learn, runner, batch)[1] if args.phases else nan
             stage("phases timed")
             minibatch = jax.tree.map(lambda x: x[:mb], batch)
-            grad, grad_bytes = _cost(
+            grad, grad_bytes = cost(
                 lambda p, b: jax.grad(lambda q: ppo.ppo_loss(q, net.apply, b, cfg)[0])(p), state.params, minibatch
             )
             stage("loss gradient cost analysed")

@@ -429,10 +429,10 @@ VERSUS_KEYS = ("win", "loss", "draw", "reward_per_step")
 def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -> list[Path]:
     """Every soccer run of ``results/`` against each of ``evaluate.OPPONENTS`` (uniformly random actions,
     the scripted team): each seed's final parameters play ``episodes`` greedy episodes as red and as many as
-    blue (``evaluate.versus``, key ``seed``); win, loss and draw rates and the team's reward per step, mean and
-    spread (std) over seeds, beside each opponent's reference game (its team against random play; the same for
-    every seed). Writes ``versus.json`` and ``versus.md`` into ``out``; returns them (none where ``results/``
-    has no soccer run)."""
+    blue (``evaluate.versus_seeds``, key ``seed``); win, loss and draw rates and the team's reward per step,
+    mean and spread (std) over seeds, beside each opponent's reference game (its team against random play,
+    the same for every seed and played once). Writes ``versus.json`` and ``versus.md`` into ``out``; returns
+    them (none where ``results/`` has no soccer run)."""
     import jax
 
     from swarm_mjx import evaluate, restore
@@ -445,22 +445,12 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "seeds": cfg.run.num_seeds, "env_steps": meta["env_steps"]}
         for opponent in evaluate.OPPONENTS:
-            games = [
-                evaluate.versus(
-                    env,
-                    network,
-                    jax.tree.map(lambda x, i=i: x[i], params),
-                    jax.random.PRNGKey(seed),
-                    opponent,
-                    episodes,
-                )
-                for i in range(cfg.run.num_seeds)
-            ]
+            games, reference = evaluate.versus_seeds(env, network, params, jax.random.PRNGKey(seed), opponent, episodes)
             row[opponent] = {
                 k: {"mean": float(np.mean([g[k] for g in games])), "std": float(np.std([g[k] for g in games]))}
                 for k in VERSUS_KEYS
             }
-            row[opponent]["reference"] = {k: games[0][f"{opponent}/{k}"] for k in VERSUS_KEYS}
+            row[opponent]["reference"] = {k: reference[k] for k in VERSUS_KEYS}
         rows.append(row)
     if not rows:
         return []

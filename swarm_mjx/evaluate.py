@@ -156,21 +156,60 @@ def versus(
     the reference ``<opponent>/<name>``: the opponent's team against a random team (for ``"random"``, two
     random teams), so a score against the scripted team reads beside what the scripted team does to random
     play. Same returns and one jitted program, as ``versus_random``."""
+    _check_versus(env, opponent)
+    sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
+    program = _versus_program(env, network, episodes, greedy, opponent)
+    res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4)))
+    out: dict[str, float] = {}
+    for prefix, games in (("", slice(0, 2)), (f"{opponent}/", slice(2, 4))):
+        out.update({prefix + k: v for k, v in _rates({n: values[games] for n, values in res.items()}).items()})
+    return out
+
+
+def versus_seeds(
+    env, network, params, key, opponent: str = "random", episodes: int = 64, greedy: bool = True
+) -> tuple[list[dict[str, float]], dict[str, float]]:
+    """``versus`` for every seed of ``params`` (a leading seed axis, as a run's seeds are stacked): a list
+    of per-seed results (``win``, ``loss``, ``draw``, ...) and, once, the reference (the opponent's team
+    against a random team, keyed without its prefix). Seed ``i``'s result is ``versus`` with its parameters
+    and ``key``; the reference, which no seed's parameters play in, is played once, not once per seed. One
+    jitted program per (env, network, episodes, policy kind, opponent)."""
+    _check_versus(env, opponent)
+    game = _versus_program(env, network, episodes, greedy, opponent)
+    keys = jax.random.split(key, 4)  # as versus: [as red, as blue, reference as red, reference as blue]
+    seeds = jax.tree.leaves(params)[0].shape[0]
+    res = jax.device_get(_versus_seeds_program(game)(params, keys))
+    per_seed = [_rates({k: v[i] for k, v in res["learned"].items()}) for i in range(seeds)]
+    return per_seed, _rates(res["reference"])
+
+
+def _rates(games: dict) -> dict[str, float]:
+    out = {name: float(np.mean(values)) for name, values in games.items()}
+    out["draw"] = 1.0 - out["win"] - out["loss"]
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _versus_seeds_program(game):
+    """``game`` (``_versus_program``'s four-game program) as one jitted function of ``(params with a seed
+    axis, the four keys)``: each seed's two games as red and as blue, and the two reference games once."""
+    sides, learned, reference = jnp.array([0, 1]), jnp.array([True, True]), jnp.array([False, False])
+
+    def run(params, keys):
+        mine = jax.vmap(lambda p: game(p, sides, learned, keys[:2]))(params)
+        first = jax.tree.map(lambda x: x[0], params)  # not played with: the reference's teams are not learned
+        return {"learned": mine, "reference": game(first, sides, reference, keys[2:])}
+
+    return jax.jit(run)
+
+
+def _check_versus(env, opponent: str) -> None:
     if env.num_teams != 2 or len(env.outcomes) != 2:
         raise ValueError(f"versus needs a scene of two teams with an outcome each; {env.name} is not one")
     if opponent not in OPPONENTS:
         raise ValueError(f"opponent must be one of {OPPONENTS}, got {opponent!r}")
     if opponent == "scripted" and (not hasattr(env, "scripted_actions") or env.config.continuous_actions):
         raise ValueError(f"opponent='scripted' needs a scene with a scripted team and discrete actions; {env.name}")
-    sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
-    program = _versus_program(env, network, episodes, greedy, opponent)
-    res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4)))
-    out: dict[str, float] = {}
-    for prefix, games in (("", slice(0, 2)), (f"{opponent}/", slice(2, 4))):
-        for name, values in res.items():
-            out[prefix + name] = float(np.mean(values[games]))
-        out[prefix + "draw"] = 1.0 - out[prefix + "win"] - out[prefix + "loss"]
-    return out
 
 
 @functools.lru_cache(maxsize=8)

@@ -169,30 +169,25 @@ def versus(
 def versus_seeds(
     env, network, params, key, opponent: str = "random", episodes: int = 64, greedy: bool = True
 ) -> tuple[list[dict[str, float]], dict[str, float]]:
-    """``versus`` for every seed of ``params`` (a leading seed axis, as a run's seeds are stacked): a list
-    of per-seed results (``win``, ``loss``, ``draw``, ...) and, once, the reference (the opponent's team
-    against a random team, keyed without its prefix). Seed ``i``'s result is ``versus`` with its parameters
-    and ``key``; the reference, which no seed's parameters play in, is played once, not once per seed. One
-    jitted program per (env, network, episodes, policy kind, opponent)."""
+    """``versus`` for every seed of ``params`` (a leading seed axis, as a run's seeds are stacked), as one
+    program: a list of per-seed results (``win``, ``loss``, ``draw``, ...) and, once, the reference (the
+    opponent's team against a random team, keyed without its prefix), which no seed's parameters play in
+    and a loop of ``versus`` calls would replay for each seed. Each game has ``versus``' key, but the games
+    are not bitwise ``versus``' own: a batch of another shape rounds differently, and play turns that into
+    other actions (a greedy argmax of nearly tied logits, the scripted team's choices), so rates differ by an
+    episode or two in a hundred (seen on a CPU, reference games included). Within one function, scores are
+    reproducible: compare scores from one, not across the two."""
     _check_versus(env, opponent)
     game = _versus_program(env, network, episodes, greedy, opponent)
-    keys = jax.random.split(key, 4)  # as versus: [as red, as blue, reference as red, reference as blue]
+    res = jax.device_get(_versus_seeds_program(game)(params, jax.random.split(key, 4)))
     seeds = jax.tree.leaves(params)[0].shape[0]
-    res = jax.device_get(_versus_seeds_program(game)(params, keys))
-    per_seed = [_rates({k: v[i] for k, v in res["learned"].items()}) for i in range(seeds)]
-    return per_seed, _rates(res["reference"])
-
-
-def _rates(games: dict) -> dict[str, float]:
-    out = {name: float(np.mean(values)) for name, values in games.items()}
-    out["draw"] = 1.0 - out["win"] - out["loss"]
-    return out
+    return [_rates({k: v[i] for k, v in res["learned"].items()}) for i in range(seeds)], _rates(res["reference"])
 
 
 @functools.lru_cache(maxsize=8)
 def _versus_seeds_program(game):
-    """``game`` (``_versus_program``'s four-game program) as one jitted function of ``(params with a seed
-    axis, the four keys)``: each seed's two games as red and as blue, and the two reference games once."""
+    """``game`` (a ``_versus_program``) as one jitted function of ``(params with a seed axis, versus' four
+    keys)``: each seed's two games as red and as blue, and the two reference games once."""
     sides, learned, reference = jnp.array([0, 1]), jnp.array([True, True]), jnp.array([False, False])
 
     def run(params, keys):
@@ -201,6 +196,12 @@ def _versus_seeds_program(game):
         return {"learned": mine, "reference": game(first, sides, reference, keys[2:])}
 
     return jax.jit(run)
+
+
+def _rates(games: dict) -> dict[str, float]:
+    out = {name: float(np.mean(values)) for name, values in games.items()}
+    out["draw"] = 1.0 - out["win"] - out["loss"]
+    return out
 
 
 def _check_versus(env, opponent: str) -> None:

@@ -155,8 +155,9 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
 
 
 def test_versus_report_scores_every_seed_of_each_soccer_run(tmp_path):
-    """The report's soccer table: each seed's parameters against random and scripted play, mean over seeds
-    as the games played one seed at a time give it; runs of other scenes are left out."""
+    """The report's soccer table: each seed's parameters against random and scripted play
+    (``evaluate.versus_seeds``: every seed scored on its own, the reference games played once), mean and
+    spread over seeds; runs of other scenes are left out."""
     import dataclasses
 
     import jax
@@ -178,22 +179,21 @@ def test_versus_report_scores_every_seed_of_each_soccer_run(tmp_path):
     json_path, md_path = campaign.versus_report(results, tmp_path / "out", episodes=3)
     (row,) = runs.read_json(json_path)["runs"]
     assert row["run"] == name and row["seeds"] == 2 and row["env_steps"] == 64
+    reverse = jax.tree.map(lambda x: x[::-1], state.params)
     for opponent in evaluate.OPPONENTS:
-        games = [
-            evaluate.versus(
-                env,
-                learner.network,
-                jax.tree.map(lambda x, i=i: x[i], state.params),
-                jax.random.PRNGKey(7),
-                opponent,
-                3,
-            )
-            for i in range(2)
-        ]
-        assert games[0]["reward_per_step"] != games[1]["reward_per_step"]  # so the seeds are told apart
+        games, reference = evaluate.versus_seeds(env, learner.network, state.params, jax.random.PRNGKey(7), opponent, 3)
+        assert len(games) == 2 and games[0]["reward_per_step"] != games[1]["reward_per_step"]  # seeds told apart
+        # Each seed is scored on its own: the seeds reversed, their scores come back reversed, the reference
+        # (which no seed plays in) unchanged.
+        assert evaluate.versus_seeds(env, learner.network, reverse, jax.random.PRNGKey(7), opponent, 3) == (
+            games[::-1],
+            reference,
+        )
         for k in campaign.VERSUS_KEYS:
             assert row[opponent][k]["mean"] == pytest.approx(np.mean([g[k] for g in games]))
-            assert row[opponent]["reference"][k] == pytest.approx(games[0][f"{opponent}/{k}"])
+            assert row[opponent][k]["std"] == pytest.approx(np.std([g[k] for g in games]))
+            assert row[opponent]["reference"][k] == pytest.approx(reference[k])
+        assert sum(reference[k] for k in ("win", "loss", "draw")) == pytest.approx(1.0)
     assert name in md_path.read_text()
     with pytest.raises(SystemExit):
         _cli()(["--status", "--versus", "3"])  # --versus belongs to --report

@@ -7,7 +7,8 @@ Suites:
   main     each scene at its default size, batches 1024 / 4096 / 16384, beside JaxMARL simple_spread with
            the same number of agents and landmarks; ratio ours / theirs.
   scaling  coverage n = 10, 30, 100, 300 at batch 4096, beside simple_spread n = n.
-  profile  coverage-30 at batch 4096 with one stage changed at a time (substeps, contact model, task, reset).
+  profile  a scene (coverage-30 unless --profile-scene / --profile-n) at batch 4096 with one stage changed at a
+           time (substeps, contact model, task, reset).
   levers   coverage-30 at batch 4096 with each speed setting on its own and together (MJX pipeline per
            substep, substep unrolling, assignment unrolling), a hand-written point-mass integrator as a
            floor for the physics, and the assignment alone per unroll factor, as the Pallas kernel
@@ -230,16 +231,52 @@ def _unsafe_fraction(batch: int, steps: int, **overrides) -> float:
     return float(jax.jit(run)(jax.random.PRNGKey(0)))
 
 
-def suite_profile(steps, batch=4096, n=30):
-    """Coverage-``n``, one stage changed at a time (what each stage costs at this n), and the assignment alone."""
-    base = swarm_mjx.config_for("coverage", n_agents=n)
+REWARDS = {"coverage": "assignment reward", "formation": "assignment reward (two rings)", "soccer": "goal reward"}
+
+
+def suite_profile(steps, batch=4096, n=None, scene="coverage"):
+    """``scene`` at ``n`` agents (its default size where None), one stage changed at a time (what each stage
+    costs at this n); for coverage also the contact variants, the nearest-agent reward and the assignment
+    alone."""
+    base = swarm_mjx.config_for(scene, **({} if n is None else {"n_agents": n}))
+    n = base.n_agents
     cap = 16 if n <= 30 else 96
     variants = {
-        "default (10 substeps, spring contacts, assignment reward, auto-reset)": {},
+        f"default (10 substeps, spring contacts, {REWARDS.get(scene, 'its reward')}, auto-reset)": {},
         "pipeline='full' (mjx.step every substep)": {"pipeline": "full"},
         "1 substep": {"substeps": 1},
         "5 substeps": {"substeps": 5},
         "no contacts": {"contact": "none"},
+        "dense Jacobian / mass matrix instead of sparse": {"jacobian": "dense"},
+        "no auto-reset": {"auto_reset": False},
+    }
+    if scene == "coverage":
+        variants.update(_coverage_variants(base, cap))
+    rows = []
+    for name, kw in variants.items():
+        rows.append(
+            {
+                "suite": "profile",
+                "variant": name,
+                "scene": scene,
+                "n_agents": n,
+                "batch": batch,
+                "ours": ours(scene, batch, steps, **{"n_agents": n, **kw}),
+            }
+        )
+        if kw.get("contact_pairs") == "neighbours":  # a speed figure counts only where the list was exact
+            rows[-1]["unsafe_steps"] = _unsafe_fraction(batch, steps, n_agents=n, **kw)
+            print(f"  steps with the neighbour list flagged unsafe: {rows[-1]['unsafe_steps']:.3f}", flush=True)
+        _print(rows[-1])
+    if scene == "coverage":  # the assignment alone, batch x one n x n solve, as the reward computes it per step
+        costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
+        rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
+        _print(rows[-1])
+    return rows
+
+
+def _coverage_variants(base, cap: int) -> dict:
+    return {
         # Capacity for the scene's density: the arena stays 2 m x 2 m at every n (65 agents within 0.6 m of one
         # at n = 300), and a list that cannot hold them is flagged unsafe every step (checked below).
         f"contacts over a neighbour list ({cap} per body, once per control step)": {
@@ -247,32 +284,9 @@ def suite_profile(steps, batch=4096, n=30):
             "contact_neighbours": cap,
             "contact_margin": 0.45,
         },
-        "dense Jacobian / mass matrix instead of sparse": {"jacobian": "dense"},
         "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
         "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
-        "no auto-reset": {"auto_reset": False},
     }
-    rows = []
-    for name, kw in variants.items():
-        rows.append(
-            {
-                "suite": "profile",
-                "variant": name,
-                "scene": "coverage",
-                "n_agents": base.n_agents,
-                "batch": batch,
-                "ours": ours("coverage", batch, steps, **{"n_agents": n, **kw}),
-            }
-        )
-        if kw.get("contact_pairs") == "neighbours":  # a speed figure counts only where the list was exact
-            rows[-1]["unsafe_steps"] = _unsafe_fraction(batch, steps, n_agents=n, **kw)
-            print(f"  steps with the neighbour list flagged unsafe: {rows[-1]['unsafe_steps']:.3f}", flush=True)
-        _print(rows[-1])
-    # The assignment alone, batch x one n x n solve, as the reward computes it once per env step.
-    costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
-    rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
-    _print(rows[-1])
-    return rows
 
 
 def suite_levers(steps, batch=4096, only=None):
@@ -379,7 +393,8 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=STEPS)
     p.add_argument("--profile-batch", type=int, default=4096, help="batch of the profile and scaling suites")
     p.add_argument("--sizes", nargs="+", type=int, default=[10, 30, 100, 300], help="scaling suite's n")
-    p.add_argument("--profile-n", type=int, default=30, help="profile suite: coverage with this many agents")
+    p.add_argument("--profile-n", type=int, help="profile suite: this many agents (default: the scene's)")
+    p.add_argument("--profile-scene", default="coverage", choices=swarm_mjx.SCENES, help="profile suite's scene")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
     p.add_argument("--only", nargs="+", help="levers suite: run only the variants whose name contains one of these")
     p.add_argument(
@@ -419,7 +434,7 @@ def main() -> None:
         elif s == "scaling":
             suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
-            suite_profile(args.steps, batch=args.profile_batch, n=args.profile_n)
+            suite_profile(args.steps, batch=args.profile_batch, n=args.profile_n, scene=args.profile_scene)
         elif s == "levers":
             suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:

@@ -12,7 +12,7 @@
 #           row and after dense, bench/hlo_bytes.py: which instructions move the bytes per env step.
 #   PART=mini: for a call of under 3 minutes, bench/entity_kernel.py's composite op, then fast-pallas-entity.
 #   PART=2: the env main suite with the new per-backend unroll defaults (#19), the profile (cost analysis, phase split) of soccer and dense; #19's Pallas assignment kernel and
-#           the env profile at n = 300; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
+#           the env profile at n = 300, then soccer-20's and formation-20's; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
 set -u
@@ -74,6 +74,11 @@ else
   # #19's scaling: which part of the step grows with n on the GPU (the CPU's answer: contacts, BENCHMARKS).
   step profile_n300 180 python3 bench/env_throughput.py --suites profile --profile-n 300 --profile-batch 1024 \
     --steps 20 --out "$W/env_profile_n300.json"
+  # #19's item 3: what soccer-20's and formation-20's steps spend (one stage changed at a time).
+  step profile_soccer 120 python3 bench/env_throughput.py --suites profile --profile-scene soccer --steps 20 \
+    --out "$W/env_profile_soccer.json"
+  step profile_formation 120 python3 bench/env_throughput.py --suites profile --profile-scene formation \
+    --steps 20 --out "$W/env_profile_formation.json"
   step formation 100 $TT --scenes formation --attentions sparse --settings fast-pallas $Q --out "$W/formation.json"
   step b1024 100 $TT --scenes coverage soccer --attentions sparse --settings fast-pallas --num-envs 1024 --no-peer \
     --no-phases --no-analysis --out "$W/b1024.json"

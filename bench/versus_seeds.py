@@ -12,12 +12,11 @@ team's). Prints a line per (function, opponent) and writes JSON. Example (2-core
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import jax
 import numpy as np
-from benchlib import Rows
+from benchlib import Rows, time_call
 
 from swarm_mjx import config, evaluate, restore
 
@@ -46,11 +45,7 @@ def main() -> None:
         return evaluate.versus_seeds(env, learner.network, params, key, opponent, args.episodes)
 
     def measure(fn, opponent):
-        fn(opponent)  # compiles
-        t0 = time.perf_counter()
-        for _ in range(args.repeat):
-            fn(opponent)
-        return {"seconds": (time.perf_counter() - t0) / args.repeat}
+        return {"seconds": time_call(fn, opponent, repeat=args.repeat)}  # after a call that compiles
 
     for opponent in evaluate.OPPONENTS:
         for name, fn in (("versus per seed", loop), ("versus_seeds", together)):

@@ -240,7 +240,6 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage"):
     alone."""
     base = swarm_mjx.config_for(scene, **({} if n is None else {"n_agents": n}))
     n = base.n_agents
-    cap = 16 if n <= 30 else 96
     variants = {
         f"default (10 substeps, spring contacts, {REWARDS.get(scene, 'its reward')}, auto-reset)": {},
         "pipeline='full' (mjx.step every substep)": {"pipeline": "full"},
@@ -251,7 +250,7 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage"):
         "no auto-reset": {"auto_reset": False},
     }
     if scene == "coverage":
-        variants.update(_coverage_variants(base, cap))
+        variants.update(_coverage_variants(base))
     rows = []
     for name, kw in variants.items():
         rows.append(
@@ -275,7 +274,8 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage"):
     return rows
 
 
-def _coverage_variants(base, cap: int) -> dict:
+def _coverage_variants(base) -> dict:
+    cap = 16 if base.n_agents <= 30 else 96
     return {
         # Capacity for the scene's density: the arena stays 2 m x 2 m at every n (65 agents within 0.6 m of one
         # at n = 300), and a list that cannot hold them is flagged unsafe every step (checked below).

@@ -18,7 +18,12 @@ os.environ.setdefault(
 )
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
-QUICK_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true"
+NO_FUSION_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+"""XLA's CPU fusion emitters (on by default in jax 0.10) compile the PPO update 2.2x slower with
+``QUICK_COMPILE`` (19.8 s against 8.7 s for the smoke soccer update, cold) and 1.5x with XLA's defaults
+(25 s against 17 s), and the code they make runs no faster (docs/BENCHMARKS.md, 2026-12-21): off for every
+test, the ``full_optimisation`` ones included."""
+QUICK_COMPILE = f"--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true {NO_FUSION_EMITTERS}"
 """XLA flags for this process and the CLI tests' subprocesses. Most tests spend their time compiling, and
 without LLVM's optimisation they compile faster: tests/test_env.py and tests/test_nn.py took 288 s instead of
 359 s, a coverage-3 smoke run of ``train/ppo_mjx.py`` 61 s instead of 80 s (cold, 2-core CPU;
@@ -46,15 +51,16 @@ def subprocess_env(**extra: str) -> dict[str, str]:
 
 
 def full_optimisation(test):
-    """Run ``test`` in a fresh pytest process with XLA's default flags (not ``QUICK_COMPILE``): for the
-    learning tests, whose time is mostly running compiled code. Its output comes back on failure."""
+    """Run ``test`` in a fresh pytest process with XLA's default flags (not ``QUICK_COMPILE``), fusion emitters
+    off: for the learning tests, whose time is mostly running compiled code. Its output comes back on failure."""
 
     @functools.wraps(test)
     def wrapper(*args, **kwargs):
         if os.environ.get(FRESH):
             return test(*args, **kwargs)
         nodeid = os.environ["PYTEST_CURRENT_TEST"].rsplit(" (", 1)[0]
-        env = {**os.environ, FRESH: "1", "XLA_FLAGS": DEFAULT_XLA_FLAGS, "PYTHONPATH": ROOT}
+        flags = " ".join(x for x in (DEFAULT_XLA_FLAGS, NO_FUSION_EMITTERS) if x)
+        env = {**os.environ, FRESH: "1", "XLA_FLAGS": flags, "PYTHONPATH": ROOT}
         env.pop("PYTEST_XDIST_WORKER", None)
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "-rA", nodeid]
         proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)

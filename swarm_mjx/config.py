@@ -134,9 +134,9 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
-            # 3 min 19 s on two free CPU cores, video included (docs/RESULTS.md, 2026-12-18): 4 agents (soccer
-            # 2 v 2), 50-step episodes, ~100k env steps at the sparse GNN's ~1,000 env steps/s there, two epochs
-            # of two minibatches.
+            # 2 min 28 s on two free CPU cores, video included (README, 2026-12-21): 4 agents (soccer 2 v 2),
+            # 50-step episodes, ~100k env steps at the sparse GNN's ~1,500 env steps/s there, two epochs of two
+            # minibatches.
             env=EnvSpec(n_agents=4, episode_length=50),
             network=GNNConfig(hidden=64),
             learner=PPOConfig(

@@ -289,7 +289,9 @@ def test_success_rate_coverage_2_over_three_seeds():
 
     random = evaluate._scores(env, _random_episodes(env, 30))
     assert float(random["success_rate"]) == 0.0
-    # Seen after these 80 updates (32k env steps per seed): 0.57, 0.20, 0.40 (mean 0.39) on a 2-core CPU.
+    # Seen after these 80 updates (32k env steps per seed), 2-core CPU: 0.57, 0.20, 0.40 (mean 0.39); on 2026-12-21
+    # 0.37, 0.57, 0.00 (mean 0.31) with the suite's flags (fusion emitters off) and 0.17, 0.40, 0.03 with XLA's
+    # defaults. A seed's score moves with XLA's code generation, hence a mean and two seeds, not every seed.
     success = np.asarray(scores["success_rate"])
     assert success.mean() >= 0.15 and (success > 0).sum() >= 2, success
     # The float32 learning floor: every seed's reward per step (negative distances) cuts the random policy's

@@ -1,9 +1,10 @@
 """Trained policies shipped inside the package: parameters only (``runs.ParamsOnly``, one seed), each with
 the config it was trained under and a note of where it came from (machine, env steps, what it does).
 
-    python -m swarm_mjx.render --pretrained soccer                  # film it (--n-agents: another team size)
+    python -m swarm_mjx.render --pretrained soccer-2v2-1m-cpu       # film it (--n-agents: another team size)
+    python -m swarm_mjx.render --pretrained soccer                  # soccer's best shipped one (BY_SCENE)
     python train/ppo_mjx.py --scene soccer --init-from pretrained:soccer   # fine-tune from it
-    python scripts/ship_policy.py runs/soccer-... soccer --note "..."     # add or replace one
+    python scripts/ship_policy.py runs/soccer-... soccer-10v10-gpu --note "..."   # add or replace one
 
 The network does not depend on n, so a policy films and fine-tunes at any size of its scene.
 """
@@ -23,6 +24,15 @@ from swarm_mjx import config, restore, runs
 PREFIX = "pretrained:"
 """``--init-from pretrained:NAME`` names a shipped policy rather than a path."""
 
+BY_SCENE = {
+    "coverage": "coverage-5-sparsemax-cpu",
+    "formation": "formation-4-sparsemax-cpu",
+    "soccer": "soccer-2v2-1m-cpu",
+}
+"""A scene's name in place of a policy's: the shipped policy of that scene with the best measured result
+(docs/RESULTS.md: greedy success 0.87 at coverage-5 and 1.00 at formation-4, one seed each; soccer wins 0.38
+against the scripted team). Change an entry when a better policy of its scene is shipped."""
+
 
 def folder() -> Path:
     return Path(str(importlib.resources.files("swarm_mjx") / "policies"))
@@ -32,11 +42,17 @@ def names() -> list[str]:
     return sorted(p.stem for p in folder().glob("*.npz"))
 
 
+def resolve(name: str) -> str:
+    """A shipped policy's name: ``name`` itself, or for a scene's name the policy ``BY_SCENE`` names."""
+    return name if (folder() / f"{name}.npz").is_file() else BY_SCENE.get(name, name)
+
+
 def path(name: str) -> Path:
-    """The file of a shipped policy; ValueError naming the ones there are."""
-    file = folder() / f"{name}.npz"
+    """The file of a shipped policy (or of a scene's, ``BY_SCENE``); ValueError naming the ones there are."""
+    file = folder() / f"{resolve(name)}.npz"
     if not file.is_file():
-        raise ValueError(f"no shipped policy {name!r}; shipped: {', '.join(names()) or 'none'}")
+        shipped = ", ".join(names()) or "none"
+        raise ValueError(f"no shipped policy {name!r}; shipped: {shipped} (or a scene's name: {', '.join(BY_SCENE)})")
     return file
 
 
@@ -81,11 +97,14 @@ def describe(name: str) -> str:
 
 
 def main() -> None:
-    """``python -m swarm_mjx.pretrained``: the shipped policies, one line each."""
+    """``python -m swarm_mjx.pretrained``: the shipped policies, one line each, then what a scene's name picks."""
     for name in names():
         print(describe(name))
     if not names():
         print(f"no shipped policies in {folder()}")
+    for scene, name in BY_SCENE.items():
+        if (folder() / f"{name}.npz").is_file():
+            print(f"--pretrained {scene} (or pretrained:{scene}): {name}")
 
 
 if __name__ == "__main__":

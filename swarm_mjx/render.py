@@ -397,7 +397,8 @@ def main(argv: Sequence[str] | None = None) -> Path:
         "--pretrained",
         default=None,
         metavar="NAME",
-        help="a policy shipped in the package (python -m swarm_mjx.pretrained lists them); --n-agents resizes it",
+        help="a policy shipped in the package, or a scene's name for its best one (python -m swarm_mjx.pretrained "
+        "lists them); --n-agents resizes it",
     )
     p.add_argument(
         "--policy",

@@ -338,3 +338,7 @@ def test_the_shipped_policies_load_and_are_small():
         assert meta["note"] and pretrained.path(name).stat().st_size <= 2 * 2**20, name
         env, network, params, cfg = pretrained.load(name)
         assert env.name == cfg.env.scene and all(np.isfinite(x).all() for x in jax.tree.leaves(params))
+    # A scene's name (``--pretrained soccer``, ``pretrained:soccer``) picks a shipped policy of that scene.
+    for scene, name in pretrained.BY_SCENE.items():
+        assert name in pretrained.names() and pretrained.path(scene) == pretrained.path(name), scene
+        assert config.from_dict(pretrained.info(scene)["config"]).env.scene == scene

@@ -21,8 +21,9 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 NO_FUSION_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
 """XLA's CPU fusion emitters (on by default in jax 0.10) compile the PPO update 2.2x slower with
 ``QUICK_COMPILE`` (19.8 s against 8.7 s for the smoke soccer update, cold) and 1.5x with XLA's defaults
-(25 s against 17 s), and the code they make runs no faster (docs/BENCHMARKS.md, 2026-12-21): off for every
-test, the ``full_optimisation`` ones included."""
+(25 s against 17 s), and at the tests' sizes their code runs no faster (coverage-2's three-seed success test:
+40 updates in 16 s with them, 10-12 s without; docs/BENCHMARKS.md, 2026-12-21): off for every test, the
+``full_optimisation`` ones included. Not for the training CLI, whose 64 envs run 8% faster with them."""
 QUICK_COMPILE = f"--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true {NO_FUSION_EMITTERS}"
 """XLA flags for this process and the CLI tests' subprocesses. Most tests spend their time compiling, and
 without LLVM's optimisation they compile faster: tests/test_env.py and tests/test_nn.py took 288 s instead of

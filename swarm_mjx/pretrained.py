@@ -98,12 +98,13 @@ def describe(name: str) -> str:
 
 def main() -> None:
     """``python -m swarm_mjx.pretrained``: the shipped policies, one line each, then what a scene's name picks."""
-    for name in names():
+    shipped = names()
+    for name in shipped:
         print(describe(name))
-    if not names():
+    if not shipped:
         print(f"no shipped policies in {folder()}")
     for scene, name in BY_SCENE.items():
-        if (folder() / f"{name}.npz").is_file():
+        if name in shipped:
             print(f"--pretrained {scene} (or pretrained:{scene}): {name}")
 
 

@@ -33,8 +33,15 @@ coverage-3 floors: 163 s and 191 s instead of 124 s each): ``full_optimisation``
 FRESH = "SWARM_MJX_TEST_FULL_OPTIMISATION"
 """Set in the fresh pytest process of a ``full_optimisation`` test."""
 DEFAULT_XLA_FLAGS = os.environ.get("XLA_FLAGS", "")
+
+
+def join_flags(*flags: str) -> str:
+    """One ``XLA_FLAGS`` value of the non-empty ``flags``."""
+    return " ".join(x for x in flags if x)
+
+
 if not os.environ.get(FRESH):  # XLA reads its flags when the first backend starts, after this
-    os.environ["XLA_FLAGS"] = " ".join(x for x in (DEFAULT_XLA_FLAGS, QUICK_COMPILE) if x)
+    os.environ["XLA_FLAGS"] = join_flags(DEFAULT_XLA_FLAGS, QUICK_COMPILE)
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
@@ -47,7 +54,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def subprocess_env(**extra: str) -> dict[str, str]:
     """The environment for a subprocess run of the CLIs: this one's (the compilation cache and
     ``QUICK_COMPILE`` included), the repository on ``PYTHONPATH``, headless GL, and ``extra``'s."""
-    flags = " ".join(x for x in (os.environ.get("XLA_FLAGS", ""), extra.pop("XLA_FLAGS", "")) if x)
+    flags = join_flags(os.environ.get("XLA_FLAGS", ""), extra.pop("XLA_FLAGS", ""))
     return {**os.environ, "MUJOCO_GL": os.environ["MUJOCO_GL"], "PYTHONPATH": ROOT, "XLA_FLAGS": flags, **extra}
 
 
@@ -60,7 +67,7 @@ def full_optimisation(test):
         if os.environ.get(FRESH):
             return test(*args, **kwargs)
         nodeid = os.environ["PYTEST_CURRENT_TEST"].rsplit(" (", 1)[0]
-        flags = " ".join(x for x in (DEFAULT_XLA_FLAGS, NO_FUSION_EMITTERS) if x)
+        flags = join_flags(DEFAULT_XLA_FLAGS, NO_FUSION_EMITTERS)
         env = {**os.environ, FRESH: "1", "XLA_FLAGS": flags, "PYTHONPATH": ROOT}
         env.pop("PYTEST_XDIST_WORKER", None)
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "-rA", nodeid]

@@ -66,7 +66,13 @@ def test_manifest_order_names_and_errors(tmp_path):
     names = {
         e.name for f in ("campaign.json", "campaign-ladder.json") for e in campaign.load_manifest(ROOT / "train" / f)
     }
-    assert {"coverage-30-sparsemax", "formation-20-dense", "soccer-20-sparse", "soccer-4-dense"} <= names
+    assert {
+        "coverage-30-sparsemax",
+        "formation-20-dense",
+        "soccer-20-sparse",
+        "soccer-4-dense",
+        "soccer-10-sparse-cur",
+    } <= names
     # A tag names a variant the label does not: a learner setting; the report still files it under its size.
     tagged = {"scene": "coverage", "n_agents": 3, "attention": "sparse", "tag": "nlr0.1"}
     (entry,) = campaign.expand({"grid": [{**tagged, "set": {"learner.normaliser_lr_scale": 0.1}}]})

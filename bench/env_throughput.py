@@ -291,8 +291,16 @@ def _coverage_variants(base) -> dict:
 
 def suite_levers(steps, batch=4096, only=None):
     base = swarm_mjx.config_for("coverage")
-    plain = {"pipeline": "full", "substep_unroll": 1, "assignment_unroll": 1, "assignment_warm_start": False}
-    fast = {"pipeline": "velocity", "substep_unroll": base.substeps, "assignment_unroll": 8}
+    # The while-loop solver named in every row (the default, 'auto', is the Pallas kernel on one GPU), so that
+    # each row is what its name says; the kernel's row names it.
+    plain = {
+        "pipeline": "full",
+        "substep_unroll": 1,
+        "assignment_unroll": 1,
+        "assignment_warm_start": False,
+        "assignment_impl": "jax",
+    }
+    fast = {"pipeline": "velocity", "substep_unroll": base.substeps, "assignment_unroll": 8, "assignment_impl": "jax"}
     variants = {
         "baseline: pipeline='full', no unrolling": plain,
         "pipeline='velocity' (position stage once per control step)": {**plain, "pipeline": "velocity"},

@@ -3,14 +3,23 @@
     grid = campaign.load_manifest(Path("train/campaign.json"))       # [Entry], smallest first
     campaign.train(grid, budget=540, results=Path("results"), bundle_out=Path("$OUT"))   # on the GPU
     campaign.unpack(Path("bundle-....tar.gz"), Path("results"))      # on the CPU: results/ grows
+    campaign.carry_paths(grid, Path("results"))                      # the checkpoints the next call needs
     campaign.report(Path("results"), Path("docs/results/campaign"))  # every figure and table
 
 A call of ``train`` takes the unfinished runs in a fixed order, resumes each from ``results/<run>/portable.npz``
 (fresh episodes; ``swarm_mjx.driver``), trains until its wall-clock budget is spent (stopping between jitted
-chunks, saved) and packs what it changed into ONE ``bundle-<UTC time>.tar.gz`` of at most 16 MiB: per run its
-portable checkpoint, ``config.json``, ``metrics.jsonl``, ``eval.jsonl`` (the greedy evaluations every 320
-training episodes) and, once finished, ``eval.json``. ``unpack`` puts those into ``results/`` (small, committed);
-the next call continues from there. The manifest is JSON::
+chunks, saved) and packs what it changed into bundles of at most 16 MiB (``bundle-<UTC time>[-<i>of<n>].tar.gz``):
+per run its portable checkpoint, ``config.json``, ``metrics.jsonl``, ``eval.jsonl`` (the greedy evaluations
+every 320 training episodes), ``progress.json`` (the checkpoint's counters) and, once finished, ``eval.json``.
+``unpack`` puts those into ``results/``; the next call continues from there.
+
+The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``) and kept only on the machine
+that unpacks; everything else in ``results/`` is small and committed, and ``progress``, ``finished``, the status
+and the report read ``progress.json`` where the checkpoint is absent (a clean clone). A GPU call therefore sees
+only the checkpoints it is given: it names ``carry_paths``' paths (``train/campaign.py --carry``) in its carry
+list. ``train`` never restarts a run whose checkpoint did not travel (it skips it, naming the path to carry) and
+a curriculum run whose finished source's checkpoint is not there waits; a finished run needs none. The
+manifest is JSON::
 
     {"defaults": {"algo": "ppo", "preset": "gpu", "seeds": 3, "total_steps": 20000000, "set": {}},
      "grid": [{"scene": "coverage", "n_agents": [30], "attention": ["sparse", "dense", "sparsemax"]}]}
@@ -32,6 +41,7 @@ import io
 import itertools
 import json
 import shutil
+import sys
 import tarfile
 import tempfile
 import time
@@ -50,8 +60,18 @@ BUNDLE_LIMIT = 16 * 2**20
 one (3 seeds of the paper's network are about 10 MB of parameters and Adam moments) writes parts."""
 MAX_PARTS = 8
 """Files a lease returns: a call stops starting runs whose files would need more bundle parts."""
-FILES = (runs.PORTABLE, "config.json", "metrics.jsonl", "eval.jsonl", "eval.json")
-"""A run's files in ``results/<run>/`` and in a bundle."""
+PROGRESS = "progress.json"
+"""A run folder's copy of its portable checkpoint's counters (``COUNTERS``): committed, where the checkpoint is
+git-ignored, so that a clone without checkpoints still knows each run's progress."""
+COUNTERS = ("update", "env_steps", "episodes")
+FILES = (runs.PORTABLE, "config.json", "metrics.jsonl", "eval.jsonl", "eval.json", PROGRESS)
+"""A run's files in ``results/<run>/`` and in a bundle (bundles written before ``progress.json`` existed have
+none: ``unpack`` derives it from the bundle's checkpoint)."""
+CARRY_LIMIT = 24 * 2**20
+"""Bytes of checkpoints ``carry_paths`` names by default: the GPU machine receives at most 64 MiB of working
+tree and carried paths, and the wheels (``.whl/``) take 38 of them."""
+CARRY_PATHS = 7
+"""Paths ``carry_paths`` names at most: a call carries 8 paths, one of them ``.whl``."""
 START_MARGIN = 0.15
 """A call starts no further run with less than this fraction of its budget left (building and compiling a
 run, and its final evaluation, take time the deadline between chunks does not see)."""
@@ -151,10 +171,28 @@ def load_manifest(path: Path) -> list[Entry]:
 
 
 # ----- progress -------------------------------------------------------------------------------------
+def _counters(path: Path) -> dict[str, Any]:
+    """A portable checkpoint's counters (``COUNTERS``, those its meta has)."""
+    meta = runs.portable_meta(path)
+    return {k: meta[k] for k in COUNTERS if k in meta}
+
+
 def progress(folder: Path) -> dict[str, Any] | None:
-    """The portable checkpoint's counters in a run folder (``update``, ``env_steps``, ``episodes``), or None."""
-    path = folder / runs.PORTABLE
-    return runs.portable_meta(path) if path.is_file() else None
+    """A run folder's counters (``update``, ``env_steps``, ``episodes``): its portable checkpoint's where it
+    holds one, else its ``progress.json``'s (a clone without checkpoints), else None."""
+    if (folder / runs.PORTABLE).is_file():
+        return _counters(folder / runs.PORTABLE)
+    if (folder / PROGRESS).is_file():
+        return runs.read_json(folder / PROGRESS)
+    return None
+
+
+def _stranded(folder: Path) -> dict[str, Any] | None:
+    """The counters of a run that has trained (``update`` > 0) but whose checkpoint is not in ``folder``: one
+    that cannot continue here and must not restart; None for any other."""
+    meta = progress(folder)
+    stranded = meta is not None and meta["update"] > 0 and not (folder / runs.PORTABLE).is_file()
+    return meta if stranded else None
 
 
 def finished(folder: Path, entry: Entry) -> bool:
@@ -168,9 +206,62 @@ def status_lines(entries: list[Entry], results: Path) -> list[str]:
     lines = []
     for e in entries:
         meta = progress(results / e.name) or {"env_steps": 0}
-        state = "done" if finished(results / e.name, e) else "todo"
-        lines.append(f"{state}  {e.name:28s} {meta['env_steps']:>12,} / {e.cfg.learner.total_steps:,} env steps")
+        done = finished(results / e.name, e)
+        steps = f"{meta['env_steps']:>12,} / {e.cfg.learner.total_steps:,} env steps"
+        line = f"{'done' if done else 'todo'}  {e.name:28s} {steps}"
+        if not done and _stranded(results / e.name):
+            line += f"  (its {runs.PORTABLE} is not here)"
+        lines.append(line)
     return lines
+
+
+def carry_paths(
+    entries: list[Entry], results: Path, limit_bytes: int = CARRY_LIMIT, max_paths: int = CARRY_PATHS
+) -> list[Path]:
+    """The checkpoints the next ``train`` call needs, in the order it would take them: per unfinished run of
+    ``entries`` its own ``results/<run>/portable.npz`` where it has one (it continues from it), else, for a
+    curriculum run whose source is finished, the source's (its parameters start the run); each path once. Stops
+    before the paths' total size would pass ``limit_bytes`` or their number ``max_paths``, saying so on stderr,
+    as it does for a checkpoint that is needed but not on this machine."""
+
+    def note(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    wanted: list[Path] = []
+    by_name = {e.name: e for e in entries}
+    for entry in entries:
+        folder = results / entry.name
+        if finished(folder, entry):
+            continue
+        if (folder / runs.PORTABLE).is_file():
+            wanted.append(folder / runs.PORTABLE)
+            continue
+        if _stranded(folder):
+            note(f"{entry.name}: {folder / runs.PORTABLE} is not on this machine; a call skips the run without it")
+            continue
+        if entry.source is None:
+            continue  # a new run: nothing to carry
+        source, known = results / entry.source, by_name.get(entry.source)
+        if not (finished(source, known) if known else (source / "eval.json").is_file()):
+            continue  # it waits for its source, which trains first
+        if (source / runs.PORTABLE).is_file():
+            wanted.append(source / runs.PORTABLE)
+        else:
+            note(f"{entry.name}: {source / runs.PORTABLE} (its start) is not on this machine; the run waits for it")
+    wanted = list(dict.fromkeys(wanted))
+    kept, total = [], 0
+    for i, path in enumerate(wanted):
+        size = path.stat().st_size
+        if len(kept) == max_paths or total + size > limit_bytes:
+            left = len(wanted) - i
+            note(
+                f"carry: {len(kept)} checkpoints ({total / 2**20:.1f} MiB) of {len(wanted)}; the limit "
+                f"({limit_bytes / 2**20:g} MiB, {max_paths} paths) leaves {left} for a later call, from {path}"
+            )
+            break
+        kept.append(path)
+        total += size
+    return kept
 
 
 # ----- one call on the GPU --------------------------------------------------------------------------
@@ -209,9 +300,20 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
     touched: dict[str, dict[str, Any]] = {}
     estimate = 0
     by_name = {e.name: e for e in entries}
+    held = 0  # unfinished runs this call leaves alone: no checkpoint here, or a source to wait for
     try:
         for entry in entries:
-            if finished(results / entry.name, entry):
+            folder = results / entry.name
+            if finished(folder, entry):
+                continue
+            stranded = _stranded(folder)
+            if stranded:  # training it from scratch would throw away what results/ records
+                print(
+                    f"{entry.name}: skipped, not restarted: results/ records update {stranded['update']} but "
+                    f"{folder / runs.PORTABLE} is not here; carry it (train/campaign.py --carry)",
+                    flush=True,
+                )
+                held += 1
                 continue
             if entry.source is not None:
                 here = touched.get(entry.source, {}).get("finished")  # finished earlier in this call
@@ -220,11 +322,19 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
                 done = finished(source, known) if known else (source / "eval.json").is_file()
                 if not (here or done):
                     print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
+                    held += 1
+                    continue
+                if not (folder / runs.PORTABLE).is_file() and not (source / runs.PORTABLE).is_file():
+                    print(
+                        f"{entry.name}: waits for {source / runs.PORTABLE}: {entry.source} is finished but its "
+                        "checkpoint (its parameters start this run) is not here; carry it (train/campaign.py --carry)",
+                        flush=True,
+                    )
+                    held += 1
                     continue
                 entry = entry._replace(cfg=_set(entry.cfg, "run.init_from", source))
             if deadline - time.monotonic() < START_MARGIN * budget:  # a run's set-up (compiling) needs time
                 break
-            folder = results / entry.name
             need = max(estimate, _size(folder))
             if len(_pack([*(_size(scratch / n) for n in touched), need])) > MAX_PARTS:
                 print(f"{entry.name}: its files would not fit this call's bundles; left for the next call", flush=True)
@@ -233,12 +343,18 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
             run_dir = resume or scratch / entry.name
             cfg = dataclasses.replace(entry.cfg, run=_out(entry, run_dir))
             outcome = driver.run(cfg, resume=resume, deadline=deadline)
-            touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
+            counters = _counters(run_dir / runs.PORTABLE) if (run_dir / runs.PORTABLE).is_file() else {}
+            if counters:
+                runs.write_json(run_dir / PROGRESS, counters)  # the bundle's copy, beside the checkpoint
+            touched[entry.name] = {"finished": outcome.finished, **counters}
             estimate = max(estimate, _size(run_dir))
             if outcome.signal is not None:
                 break
         if not touched:
-            print("nothing left to train: every run of the manifest is finished", flush=True)
+            if held:
+                print(f"nothing trained: the {held} unfinished runs wait (above)", flush=True)
+            else:
+                print("nothing left to train: every run of the manifest is finished", flush=True)
             return []
         call = {
             "started": started.isoformat(timespec="seconds"),
@@ -312,8 +428,10 @@ def _write_part(work: Path, names: list[str], call: dict, path: Path) -> Path:
 # ----- back on the CPU ------------------------------------------------------------------------------
 def unpack(bundle: Path, results: Path) -> list[str]:
     """Update ``results/`` from a bundle: each run's files where the bundle is at least as far on as
-    ``results/`` (an older bundle never rolls a run back); the call appended to ``results/calls.jsonl``.
-    Returns the runs updated. ValueError for a member that is not ``<run>/<file>`` of a run's files."""
+    ``results/`` (an older bundle never rolls a run back; ``results/`` without the checkpoint counts by its
+    ``progress.json``), ``progress.json`` written from the bundle's checkpoint (a bundle without one leaves the
+    run as it is); the call appended to ``results/calls.jsonl``. Returns the runs updated. ValueError for a
+    member that is not ``<run>/<file>`` of a run's files."""
     with tarfile.open(bundle, "r:*") as tar:
         members = {}
         for m in tar.getmembers():
@@ -330,10 +448,14 @@ def unpack(bundle: Path, results: Path) -> list[str]:
             for key, data in members.items():
                 if Path(key).parts[0] == name:
                     (new / Path(key).name).write_bytes(data)
-            old, got = progress(results / name), progress(new)
-            if got is None or (old is not None and got["update"] < old["update"]):
+            if not (new / runs.PORTABLE).is_file():
+                print(f"{name}: the bundle holds no {runs.PORTABLE} of it; kept the results'", flush=True)
+                continue
+            old, got = progress(results / name), _counters(new / runs.PORTABLE)
+            if old is not None and got["update"] < old["update"]:
                 print(f"{name}: the bundle is not further on than {results / name}; kept the results'", flush=True)
                 continue
+            runs.write_json(new / PROGRESS, got)  # from the checkpoint, whatever the bundle's copy says
             dst = results / name
             dst.mkdir(parents=True, exist_ok=True)
             for f in FILES:
@@ -441,6 +563,9 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
     for name, cfg in _runs(results):
         if cfg.env.scene != "soccer":
             continue
+        if not ((results / name / runs.PORTABLE).is_file() or runs.Checkpoints.has_any(results / name)):
+            print(f"{name}: left out of the versus table: {results / name / runs.PORTABLE} is not here", flush=True)
+            continue
         env, network, params, cfg = restore.load_seeds(results / name)
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "seeds": cfg.run.num_seeds, "env_steps": meta["env_steps"]}
@@ -541,7 +666,7 @@ def _markdown(table: list[dict]) -> str:
     for r in table:
         key = r.get("outcome")
         steps = f"{r['env_steps']:,} / {r['total_steps']:,}"
-        if r.get("head_start"):
+        if r.get("head_start") and r["head_start"]["env_steps"] > 0:  # a curriculum run (zeros: from scratch)
             steps += f" (+ {r['head_start']['env_steps']:,.0f} at earlier sizes)"
         rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
         lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} |")

@@ -19,7 +19,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from swarm_mjx import contact
+from swarm_mjx import assign_pallas, contact
 from swarm_mjx.scenes import compose
 
 # Discrete actions, MAPE's order: no-op, -x, +x, -y, +y (a unit control; the actuator gear sets the force).
@@ -96,11 +96,14 @@ class EnvConfig:
     """Start each step's optimal assignment from the previous step's dual potentials (carried in
     ``info['assign_duals']``; ``info['assign_warm']`` is False, a cold start, on an episode's first step).
     The same optimum in fewer solver steps (``swarm_mjx.assign.assignment_cost_warm``)."""
-    assignment_impl: str = "jax"
+    assignment_impl: str = "auto"
     """The optimal assignment's solver: 'jax' (``swarm_mjx.assign``, a ``lax.while_loop``; portable) or
     'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 64; Pallas interpret
     mode where the default backend is the CPU). The same optimum either way; ``assignment_unroll`` applies
-    to 'jax' only."""
+    to 'jax' only. 'auto' (default; ``EnvConfig.assignment_solver``): 'pallas' where JAX runs on one GPU and
+    n <= 64, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one process) the env stepped at
+    1.815M env steps/s with 'pallas' against 0.779M with 'jax' (docs/BENCHMARKS.md); over several GPUs the
+    kernel's custom call is not partitioned by GSPMD (not measured), and on the CPU it only interprets."""
 
     def __post_init__(self):
         self.validate()  # every config that exists is a valid one (``dataclasses.replace`` included)
@@ -126,7 +129,7 @@ class EnvConfig:
         check_number(self, "contact_margin", (">", 0))
         check_choice(self, "jacobian", ("sparse", "dense", "auto"))
         check_choice(self, "pipeline", ("auto", "full", "velocity"))
-        check_choice(self, "assignment_impl", ("jax", "pallas"))
+        check_choice(self, "assignment_impl", ("auto", "jax", "pallas"))
 
     def unrolls(self, backend: str | None = None) -> tuple[int, int]:
         """``(substep_unroll, assignment_unroll)`` with 'auto' resolved for ``backend`` (default: the one JAX
@@ -134,6 +137,15 @@ class EnvConfig:
         gpu = (backend or jax.default_backend()) == "gpu"
         sub = self.substep_unroll if self.substep_unroll != "auto" else (self.substeps if gpu else 1)
         return sub, self.assignment_unroll if self.assignment_unroll != "auto" else (8 if gpu else 1)
+
+    def assignment_solver(self, n: int, backend: str | None = None) -> str:
+        """``assignment_impl`` with 'auto' resolved for an ``n x n`` assignment on ``backend`` (default: the one
+        JAX runs on now): 'pallas' on a GPU when JAX sees one device and ``n <= assign_pallas.MAX_N``, else
+        'jax'."""
+        if self.assignment_impl != "auto":
+            return self.assignment_impl
+        gpu = (backend or jax.default_backend()) == "gpu"
+        return "pallas" if gpu and jax.device_count() == 1 and n <= assign_pallas.MAX_N else "jax"
 
     @property
     def timestep(self) -> float:

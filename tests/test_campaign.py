@@ -155,6 +155,7 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
     }
     campaign.report(results, tmp_path / "report")
     assert f"(+ {before['env_steps']:,} at earlier sizes)" in (tmp_path / "report" / "table.md").read_text()
+    assert "(+ 0 at earlier sizes)" not in (tmp_path / "report" / "table.md").read_text()  # runs from scratch
     assert campaign.head_start(tmp_path / "elsewhere", saved) is None  # an earlier size not at hand: unknown
     with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})
@@ -203,3 +204,149 @@ def test_versus_report_scores_every_seed_of_each_soccer_run(tmp_path):
     assert name in md_path.read_text()
     with pytest.raises(SystemExit):
         _cli()(["--status", "--versus", "3"])  # --versus belongs to --report
+
+
+# ----- checkpoints git-ignored: progress.json, carrying, skipping ---------------------------------------
+CURRICULUM = {  # coverage-2-sparse, coverage-2-dense, coverage-3-sparse-cur, coverage-3-dense-cur (smallest first)
+    "defaults": {**MANIFEST["defaults"], "total_steps": 64},
+    "grid": [{"scene": "coverage", "n_agents": [2, 3], "attention": ["sparse", "dense"], "curriculum": True}],
+}
+
+
+def _fake_run(folder: Path, update: int, *, checkpoint: bool = True, evaluated: bool = False, size: int = 8) -> dict:
+    """A run folder as ``unpack`` leaves it, without training: ``progress.json``, the checkpoint (``size``
+    floats of parameters) unless ``checkpoint`` is False, ``eval.json`` if ``evaluated``. Returns the counters."""
+    counters = {"update": update, "env_steps": 64 * update, "episodes": [2.0 * update]}
+    folder.mkdir(parents=True, exist_ok=True)
+    runs.write_json(folder / campaign.PROGRESS, counters)
+    if checkpoint:
+        runs.save_portable(folder / runs.PORTABLE, {"params": np.zeros(size, np.float32)}, counters)
+    if evaluated:
+        runs.write_json(folder / "eval.json", {"success_rate": 1.0})
+    return counters
+
+
+def _no_training(monkeypatch):
+    def run(*args, **kwargs):
+        raise AssertionError("driver.run called: the campaign trained a run it should have left alone")
+
+    monkeypatch.setattr(campaign.driver, "run", run)
+
+
+def test_progress_and_finished_from_progress_json_without_checkpoint(tmp_path):
+    (entry,) = campaign.expand({**MANIFEST, "grid": MANIFEST["grid"][1:]})  # coverage-2-sparse, 64 env steps
+    folder = tmp_path / entry.name
+    assert campaign.progress(folder) is None
+    counters = _fake_run(folder, entry.cfg.learner.num_updates, evaluated=True)
+    runs.save_portable(folder / runs.PORTABLE, {"params": np.zeros(4)}, {**counters, "update": 99})
+    assert campaign.progress(folder)["update"] == 99  # the checkpoint, where there is one, before progress.json
+    (folder / runs.PORTABLE).unlink()  # a clean clone: no checkpoint
+    assert campaign.progress(folder) == counters
+    assert campaign.finished(folder, entry)  # a finished run needs no checkpoint
+    (line,) = campaign.status_lines([entry], tmp_path)
+    assert line.startswith(f"done  {entry.name}") and "not here" not in line
+    runs.write_json(folder / campaign.PROGRESS, {**counters, "update": 1})
+    assert entry.cfg.learner.num_updates > 1 and not campaign.finished(folder, entry)
+    (line,) = campaign.status_lines([entry], tmp_path)
+    assert line.startswith("todo") and line.endswith(f"(its {runs.PORTABLE} is not here)")
+
+
+def test_train_skips_runs_whose_checkpoint_did_not_travel(tmp_path, capsys, monkeypatch):
+    _no_training(monkeypatch)
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    results = tmp_path / "results"
+    _fake_run(results / short.name, short.cfg.learner.num_updates, checkpoint=False, evaluated=True)  # finished
+    _fake_run(results / dense.name, 1, checkpoint=False)  # trained once, its checkpoint not carried
+    entries = [short, dense, sparse_cur, dense_cur]
+    assert campaign.train(entries, 300, results, tmp_path / "lease") == []
+    out = capsys.readouterr().out
+    assert (
+        f"{dense.name}: skipped, not restarted: results/ records update 1 but {results / dense.name / runs.PORTABLE}"
+        in out
+    )
+    assert f"{sparse_cur.name}: waits for {results / short.name / runs.PORTABLE}: {short.name} is finished" in out
+    assert f"{dense_cur.name}: waits for {dense.name} to finish" in out
+    assert "nothing trained: the 3 unfinished runs wait" in out
+    assert campaign.progress(results / dense.name)["update"] == 1 and not (tmp_path / "lease").exists()
+
+
+def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    results = tmp_path / "results"
+    entries = [short, dense, sparse_cur, dense_cur]
+    assert campaign.carry_paths(entries, results) == []  # nothing trained yet: every run starts from scratch
+    _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # finished: a source only
+    _fake_run(results / dense.name, 1, size=4096)  # unfinished: continues from its checkpoint
+    mine, source = results / dense.name / runs.PORTABLE, results / short.name / runs.PORTABLE
+    assert campaign.carry_paths(entries, results) == [mine, source]  # dense-cur waits: its source is unfinished
+    assert capsys.readouterr().err == ""
+    # A curriculum run with a checkpoint of its own continues from it, not from its source.
+    _fake_run(results / sparse_cur.name, 1)
+    assert campaign.carry_paths(entries, results) == [mine, results / sparse_cur.name / runs.PORTABLE]
+    (results / sparse_cur.name / runs.PORTABLE).unlink()
+    (results / sparse_cur.name / campaign.PROGRESS).unlink()
+    # Limits: a path count, and a byte total the next path would pass; the rest is named on stderr.
+    assert campaign.carry_paths(entries, results, max_paths=1) == [mine]
+    assert "carry: 1 checkpoints" in capsys.readouterr().err
+    assert campaign.carry_paths(entries, results, limit_bytes=mine.stat().st_size) == [mine]
+    assert f"leaves 1 for a later call, from {source}" in capsys.readouterr().err
+    assert campaign.carry_paths(entries, results, limit_bytes=mine.stat().st_size - 1) == []
+    # A needed checkpoint that is not here is named on stderr, not listed.
+    source.unlink()
+    mine.unlink()
+    assert campaign.carry_paths(entries, results) == []
+    err = capsys.readouterr().err
+    assert f"{dense.name}: {mine} is not on this machine" in err and f"{sparse_cur.name}: {source} (its start)" in err
+    main = _cli()
+    manifest = tmp_path / "m.json"
+    manifest.write_text(json.dumps(CURRICULUM))
+    _fake_run(results / dense.name, 1)
+    assert main(["--carry", "--manifest", str(manifest), "--results", str(results), "--carry-limit-mib", "1"]) == 0
+    assert capsys.readouterr().out == f"{mine}\n"
+
+
+def _bundle(tmp_path: Path, name: str, counters: dict, *, with_progress: bool) -> Path:
+    """A bundle of one run as ``write_bundle`` makes it (with ``progress.json``) or as bundles made before it
+    existed (without)."""
+    work = tmp_path / f"work-{counters['update']}-{with_progress}"
+    (work / name).mkdir(parents=True)
+    runs.save_portable(work / name / runs.PORTABLE, {"params": np.zeros(4)}, counters)
+    (work / name / "metrics.jsonl").write_text(json.dumps({"update": counters["update"]}) + "\n")
+    if with_progress:
+        runs.write_json(work / name / campaign.PROGRESS, {**counters, "update": -1})  # unpack trusts the checkpoint
+    call = {"started": f"t{counters['update']}", "runs": {name: counters}}
+    out = tmp_path / f"bundles-{counters['update']}-{with_progress}"
+    when = campaign.datetime(2026, 12, 21, tzinfo=campaign.UTC)
+    (path,) = campaign.write_bundle(work, [name], call, out, when)
+    if not with_progress:
+        with tarfile.open(path) as tar:
+            assert campaign.PROGRESS not in {Path(m.name).name for m in tar.getmembers()}
+    return path
+
+
+def test_unpack_writes_progress_json_and_never_rolls_back(tmp_path):
+    results, name = tmp_path / "results", "coverage-3-sparse"
+    old = {"update": 3, "env_steps": 192, "episodes": [6.0]}
+    assert campaign.unpack(_bundle(tmp_path, name, old, with_progress=False), results) == [name]
+    assert runs.read_json(results / name / campaign.PROGRESS) == old  # derived from the bundle's checkpoint
+    assert (results / name / runs.PORTABLE).is_file()
+    new = {"update": 5, "env_steps": 320, "episodes": [10.0]}
+    newer = _bundle(tmp_path, name, new, with_progress=True)
+    (results / name / runs.PORTABLE).unlink()  # a clone without the checkpoint: progress.json still guards
+    assert campaign.unpack(_bundle(tmp_path, name, {**old, "update": 2}, with_progress=True), results) == []
+    assert campaign.unpack(newer, results) == [name]
+    assert runs.read_json(results / name / campaign.PROGRESS) == new == campaign.progress(results / name)
+    assert _updates(results, name) == [5]
+    assert not list(results.rglob("*.tmp"))
+
+
+def test_versus_report_leaves_out_a_soccer_run_without_checkpoint(tmp_path, capsys):
+    from swarm_mjx import config
+
+    results, name = tmp_path / "results", "soccer-4-sparse"
+    _fake_run(results / name, 1, checkpoint=False)
+    config.write(results / name / "config.json", config.preset("ppo", "smoke"))
+    assert campaign.versus_report(results, tmp_path / "out", episodes=1) == []
+    assert (
+        f"{name}: left out of the versus table: {results / name / runs.PORTABLE} is not here" in capsys.readouterr().out
+    )

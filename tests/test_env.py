@@ -56,7 +56,7 @@ def test_unknown_scene_lists_valid_ones():
         ("coverage", {"substep_unroll": 0}, "substep_unroll"),
         ("coverage", {"assignment_unroll": 0}, "assignment_unroll"),
         ("coverage", {"substep_unroll": "fast"}, "substep_unroll"),
-        ("coverage", {"assignment_impl": "cuda"}, "assignment_impl must be one of 'jax', 'pallas'"),
+        ("coverage", {"assignment_impl": "cuda"}, "assignment_impl must be one of 'auto', 'jax', 'pallas'"),
         ("coverage", {"pipeline": "velocity", "contact": "mjx"}, "translation-only"),
         # Non-physical numbers: each names the field and its valid range.
         ("coverage", {"control_dt": 0.0}, r"control_dt must be a finite number > 0, got 0.0"),
@@ -595,3 +595,16 @@ def test_unrolls_auto_is_per_backend_and_explicit_values_stay():
     assert cfg.unrolls("cpu") == (1, 1) == cfg.unrolls()  # this machine runs JAX on the CPU
     given = dataclasses.replace(cfg, substep_unroll=5, assignment_unroll=2)
     assert given.unrolls("gpu") == given.unrolls("cpu") == (5, 2)
+
+
+def test_assignment_solver_auto_is_the_kernel_on_one_gpu_only():
+    """'auto' (the default) picks the Pallas kernel on a GPU (this process sees one device) for n <= 64 and the
+    portable while-loop solver on the CPU or past the kernel's size; a solver named is kept everywhere."""
+    cfg = swarm_mjx.make("coverage", n_agents=3).config
+    assert cfg.assignment_impl == "auto"
+    assert cfg.assignment_solver(30, "gpu") == "pallas"
+    assert cfg.assignment_solver(65, "gpu") == "jax"
+    assert cfg.assignment_solver(30, "cpu") == "jax" == cfg.assignment_solver(30)  # JAX runs on the CPU here
+    for impl in ("jax", "pallas"):
+        named = dataclasses.replace(cfg, assignment_impl=impl)
+        assert named.assignment_solver(30, "gpu") == named.assignment_solver(30, "cpu") == impl

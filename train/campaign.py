@@ -1,5 +1,6 @@
 """Reproduce the paper as a campaign of runs that finishes across short GPU leases.
 
+python train/campaign.py --carry --manifest train/campaign-ladder.json     # on the CPU: checkpoints to carry
 python train/campaign.py --budget 540 --manifest train/campaign-ladder.json --bundle-out $OUT   # on the GPU
 python train/campaign.py --unpack bundle-20261215T220000Z.tar.gz                              # on the CPU
 python train/campaign.py --status --manifest train/campaign.json                              # what is left
@@ -7,8 +8,13 @@ python train/campaign.py --report                              # figures and tab
 python train/campaign.py --report --versus 64         # and each soccer run against random and scripted play
 
 A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
-wall clock and writes one bundle (at most 16 MiB) into --bundle-out; --unpack puts a bundle into results/
-(commit it), from where the next --budget call continues. See swarm_mjx/campaign.py.
+wall clock and writes its bundles (at most 16 MiB each) into --bundle-out; --unpack puts them into results/,
+from where the next --budget call continues. Commit results/ but for the checkpoints (results/*/portable.npz,
+git-ignored: about 3 MB a seed), which stay on the machine that unpacks; each run's progress.json keeps its
+counters. The GPU call sees only the checkpoints it carries: --carry prints them, one path a line (in the order
+the call takes the runs, at most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels),
+and the GPU call names them in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
+See swarm_mjx/campaign.py.
 """
 
 from __future__ import annotations
@@ -29,8 +35,15 @@ def main(argv=None) -> int:
     what.add_argument("--unpack", type=Path, nargs="+", help="bundles to put into --results")
     what.add_argument("--report", action="store_true", help="figures and tables from --results into --report-out")
     what.add_argument("--status", action="store_true", help="each run of --manifest: done or not, env steps")
+    what.add_argument("--carry", action="store_true", help="the checkpoints the next --budget call needs, a line each")
     p.add_argument("--manifest", type=Path, default=HERE / "campaign.json", help="the grid (JSON)")
     p.add_argument("--results", type=Path, default=Path("results"), help="one folder per run (committed)")
+    p.add_argument(
+        "--carry-limit-mib",
+        type=float,
+        default=campaign.CARRY_LIMIT / 2**20,
+        help="with --carry: MiB of checkpoints at most (default: %(default)g; .whl takes 38 of the 64 MiB)",
+    )
     p.add_argument("--bundle-out", type=Path, default=Path("."), help="where --budget writes its bundle ($OUT)")
     p.add_argument("--work", type=Path, default=None, help="run folders while training (default: a temp folder)")
     p.add_argument("--report-out", type=Path, default=Path("docs/results/campaign"))
@@ -50,6 +63,10 @@ def main(argv=None) -> int:
                 written += campaign.versus_report(args.results, args.report_out, args.versus)
             for path in written:
                 print(f"wrote {path}")
+        elif args.carry:
+            limit = int(args.carry_limit_mib * 2**20)
+            for path in campaign.carry_paths(campaign.load_manifest(args.manifest), args.results, limit):
+                print(path, flush=True)
         else:
             entries = campaign.load_manifest(args.manifest)
             print("\n".join(campaign.status_lines(entries, args.results)), flush=True)

@@ -15,26 +15,7 @@
 #           the env profile at n = 300, then soccer-20's and formation-20's; formation-20; 1024 envs; 8 minibatches; `main` with its own long limit.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
-set -u
-OUT=${OUT:-bench/results/session}
-TOTAL_S=${TOTAL_S:-560}
-PART=${PART:-1}
-W=$(mktemp -d)
-mkdir -p "$OUT"
-export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax-cache}
-T0=$SECONDS
-left() { local l=$((TOTAL_S - 10 - (SECONDS - T0))); echo $((l < $1 ? l : $1)); }
-step() {  # step NAME LIMIT_S command...: run with the smaller of LIMIT_S and the time left, then pack $W
-  local name=$1 lim; lim=$(left "$2"); shift 2
-  [ "$lim" -gt 30 ] || { echo "skipped $name (no time left)"; return; }
-  echo "== $name (limit ${lim}s)"
-  timeout -s TERM "$lim" "$@" 2>&1 | grep -v -i warp | tee "$W/$name.log"
-  echo "${PIPESTATUS[0]}" >"$W/$name.rc"  # 124: cut at its limit
-  tar -C "$W" -cf "$OUT/results.tar.tmp" . && mv "$OUT/results.tar.tmp" "$OUT/results.tar"
-}
-TT="python3 bench/train_throughput.py --num-steps 32 --num-minibatches 32"
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$W/gpu.txt"
-Q="--no-peer --no-phases --no-analysis --num-envs 4096"
+. "$(dirname "$0")/steps.sh"
 if [ "$PART" = mini ]; then  # a call of under 3 minutes: the entity kernels alone beside XLA, then one row
   step entity_kernel 70 python3 bench/entity_kernel.py --samples 4096 --ops attention --pairs 128 \
     --warps 4 8 --stages 1 --precisions tf32 --repeat 5 --out "$W/entity_kernel.json"

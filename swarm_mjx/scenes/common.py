@@ -47,7 +47,7 @@ def solve_assignment(cost: jax.Array, carry: dict, config) -> tuple[jax.Array, d
 
 def _batched_solver(shape: tuple[int, ...], config):
     """``(cost [..., n, n], duals [..., n] or None) -> (assigned, duals)``, every matrix of the batch at once."""
-    if config.assignment_impl == "pallas":
+    if config.assignment_solver(shape[-1]) == "pallas":
         n, lead = shape[-1], shape[:-1]
 
         def solve(c, v):

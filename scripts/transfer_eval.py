@@ -1,0 +1,59 @@
+"""Zero-shot transfer: every seed of trained run folders, greedy, at other team sizes of their scene, no retraining.
+
+    python scripts/transfer_eval.py results/coverage-3-sparse results/coverage-3-dense --sizes 3 5 10
+
+The network does not depend on n, so a run trained at one size plays any other. Per run and size: each seed's
+greedy success rate and reward per step over ``--episodes`` episodes (``evaluate.make_periodic``: the seeds in
+one batched program, the same keys for every run), printed and written to ``--out`` as JSON after each row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import swarm_mjx
+from swarm_mjx import evaluate, restore
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", type=Path, nargs="+", help="run folders (a campaign's results/<run> or --out folders)")
+    p.add_argument("--sizes", type=int, nargs="+", required=True, help="team sizes to play at")
+    p.add_argument("--episodes", type=int, default=64, help="greedy episodes per seed and size")
+    p.add_argument("--seed", type=int, default=11, help="the evaluation's PRNG seed")
+    p.add_argument("--out", type=Path, default=Path("transfer.json"))
+    args = p.parse_args()
+    if min(args.sizes) < 1 or args.episodes < 1:
+        p.error("--sizes and --episodes must be >= 1")
+    rows = []
+    for run in args.runs:
+        _, network, params, cfg = restore.load_seeds(run)
+        keys = jax.random.split(jax.random.PRNGKey(args.seed), cfg.run.num_seeds)
+        for n in args.sizes:
+            env = swarm_mjx.make(cfg.env.scene, n_agents=n)
+            t0 = time.perf_counter()
+            scores = jax.device_get(evaluate.make_periodic(env, network, args.episodes)(params, keys))
+            outcome = next(k for k in scores if k not in ("reward_per_step", "episode_length"))
+            row = {
+                "run": run.name,
+                "trained_n": cfg.env.n_agents,
+                "n": n,
+                "episodes": args.episodes,
+                outcome: np.round(scores[outcome], 3).tolist(),
+                "reward_per_step": np.round(scores["reward_per_step"], 3).tolist(),
+                "seconds": round(time.perf_counter() - t0, 1),
+            }
+            print(row, flush=True)
+            rows.append(row)
+            args.out.write_text(json.dumps(rows, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -10,10 +10,17 @@ gradient, g and g_x). Rows:
 - ``xla-remat``: ``attention.relu_mlp``, the hand-written recomputing backward (``SwarmGNN(remat=True)``);
 - ``pallas b<block> w<warps>``: ``mlp_pallas.relu_mlp_pallas`` at each block size and warp count asked for.
 
+``--mlps scores`` times the whole normaliser's ``AdaptiveSparsemax.scores`` instead (x: the logits ``[samples,
+heads, n, n]`` and a mask, 70% allowed; the gradient in x and every parameter; ``min MB`` counts x, the output
+and their cotangents, not the 1-byte mask): ``xla``, ``xla-remat`` and ``pallas`` (the three MLP kernels of
+``normaliser_kernel="pallas"``) against ``fused r<rows> w<warps>`` (``normaliser_pallas.adaptive_scores_pallas``,
+one kernel per pass, at each tile height in ``--fused-rows`` and warp count).
+
 Speed is the GPU's question; on a CPU the Pallas rows run in interpret mode (``--interpret``, slow; off by
 default there). Prints a table, writes JSON. Example (one GPU):
 
     python bench/normaliser_mlp.py --samples 4096 --blocks 64 128 256 512 --warps 2 4 8
+    python bench/normaliser_mlp.py --samples 4096 --mlps scores --fused-rows 4 8 16 --warps 1 2 4 8
 """
 
 from __future__ import annotations
@@ -26,10 +33,12 @@ import jax.numpy as jnp
 import numpy as np
 from benchlib import Rows, time_call
 
-from swarm_mjx.nn.attention import _relu_mlp, relu_mlp
+from swarm_mjx.nn.attention import AdaptiveSparsemax, _relu_mlp, relu_mlp
 from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas
+from swarm_mjx.nn.normaliser_pallas import adaptive_scores_pallas
 
 MLPS = {"psi": (2, 64), "phi": (1, 16)}
+"""The single MLPs, ``(d, hidden)``; ``--mlps scores`` is the whole normaliser."""
 
 
 def measure(name: str, mlp, x, w, repeat: int) -> dict:
@@ -41,7 +50,7 @@ def measure(name: str, mlp, x, w, repeat: int) -> dict:
 
     t_fwd = time_call(fwd, x, *w, repeat=repeat)
     t_grad = time_call(jax.jit(grads), x, *w, repeat=repeat)
-    elems = x.size // x.shape[-1]
+    elems = jax.eval_shape(mlp, x, *w).size  # outputs: one per element for an MLP, per entry for the scores
     fwd_bytes = 4 * (x.size + elems)  # x in, the output out
     grad_bytes = 4 * (2 * x.size + 2 * elems)  # x and g in, the output and g_x out
     return {
@@ -54,13 +63,67 @@ def measure(name: str, mlp, x, w, repeat: int) -> dict:
     }
 
 
+def mlp_impls(args, mlp_name: str, on_cpu: bool, rng) -> tuple[jax.Array, list]:
+    """The elements and the ``(name, fn(x, *w), w)`` rows of one MLP."""
+    d, k = MLPS[mlp_name]
+    shape = (args.samples, args.heads, args.n_agents, args.n_agents, d)
+    x = jnp.asarray(rng.standard_normal(shape), jnp.float32)
+    w = tuple(jnp.asarray(rng.standard_normal(s), jnp.float32) for s in ((d, k), (k,), (k,)))
+    impls = [("xla", _relu_mlp), ("xla-remat", relu_mlp)]
+    if not on_cpu or args.interpret:
+        for block in args.blocks:
+            for warps in args.warps:
+                impls.append(
+                    (
+                        f"pallas b{block} w{warps}",
+                        lambda x, *w, b=block, nw=warps: relu_mlp_pallas(x, *w, block=b, num_warps=nw),
+                    )
+                )
+    return x, [(name, fn, w) for name, fn in impls]
+
+
+def _effective_weights(m: AdaptiveSparsemax):
+    return m.phi1.weights(1), m.phi2.weights(1), m.psi.weights(2), m.gamma()
+
+
+def scores_impls(args, rng) -> tuple[jax.Array, list]:
+    """The logits and the ``(name, fn(x, mask, params), (mask, params))`` rows of ``--mlps scores``, over one set
+    of parameters (the mask an argument: a jitted function's captured arrays would be compiled in as constants)."""
+    shape = (args.samples, args.heads, args.n_agents, args.n_agents)
+    x = jnp.asarray(rng.standard_normal(shape), jnp.float32)
+    mask = jnp.asarray(rng.random(shape) < 0.7)
+    params = AdaptiveSparsemax().init(jax.random.key(0), x[0], mask[0])
+
+    def module(kernel: str, remat: bool = True):
+        m = AdaptiveSparsemax(kernel=kernel, remat=remat)
+        return lambda x, mask, p: m.apply(p, x, mask, method=AdaptiveSparsemax.scores)
+
+    def fused(rows: int | None, warps: int):
+        def fn(x, mask, p):
+            *mlps, gamma = AdaptiveSparsemax().apply(p, method=_effective_weights)
+            return adaptive_scores_pallas(x, mask, *mlps, gamma, rows=rows, num_warps=warps)
+
+        return fn
+
+    impls = []
+    if jax.default_backend() != "cpu" or args.interpret:
+        impls.append(("pallas", module("pallas")))
+        for rows in args.fused_rows:
+            impls += [(f"fused r{rows} w{warps}", fused(rows, warps)) for warps in args.warps]
+    # The XLA forms last: on a GPU XLA's autotuning of their reductions can take minutes (docs/BENCHMARKS.md,
+    # 2026-12-20), and a call cut at its limit should still have the kernels' rows.
+    impls += [("xla", module("xla", remat=False)), ("xla-remat", module("xla"))]
+    return x, [(name, fn, (mask, params)) for name, fn in impls]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--samples", type=int, default=4096, help="minibatch samples (envs); each has heads x n x n rows")
     p.add_argument("--n-agents", type=int, default=30)
     p.add_argument("--heads", type=int, default=4)
-    p.add_argument("--mlps", nargs="+", default=list(MLPS), choices=list(MLPS))
+    p.add_argument("--mlps", nargs="+", default=[*MLPS, "scores"], choices=[*MLPS, "scores"])
     p.add_argument("--blocks", nargs="+", type=int, default=[64, 128, 256, 512])
+    p.add_argument("--fused-rows", nargs="+", type=int, default=[4, 8, 16], help="rows per tile (--mlps scores)")
     p.add_argument("--warps", nargs="+", type=int, default=[2, 4, 8])
     p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--interpret", action="store_true", help="run the Pallas rows in interpret mode (a CPU)")
@@ -69,27 +132,17 @@ def main() -> None:
     on_cpu = jax.default_backend() == "cpu"
     table = Rows(args)
     rng = np.random.default_rng(0)
-    head = f"{'mlp':4s} {'impl':18s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
+    head = f"{'mlp':6s} {'impl':18s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
     print(f"{head} {'fwd TB/s':>8s} {'grad TB/s':>9s}")
     for mlp_name in args.mlps:
-        d, k = MLPS[mlp_name]
-        shape = (args.samples, args.heads, args.n_agents, args.n_agents, d)
-        x = jnp.asarray(rng.standard_normal(shape), jnp.float32)
-        w = tuple(jnp.asarray(rng.standard_normal(s), jnp.float32) for s in ((d, k), (k,), (k,)))
-        impls = [("xla", _relu_mlp), ("xla-remat", relu_mlp)]
-        if not on_cpu or args.interpret:
-            for block in args.blocks:
-                for warps in args.warps:
-                    impls.append(
-                        (
-                            f"pallas b{block} w{warps}",
-                            lambda x, *w, b=block, nw=warps: relu_mlp_pallas(x, *w, block=b, num_warps=nw),
-                        )
-                    )
-        for name, fn in impls:
+        if mlp_name == "scores":
+            x, impls = scores_impls(args, rng)
+        else:
+            x, impls = mlp_impls(args, mlp_name, on_cpu, rng)
+        for name, fn, w in impls:
             table.add(
                 {"mlp": mlp_name, "impl": name},
-                f"{mlp_name:4s} {name:18s}",
+                f"{mlp_name:6s} {name:18s}",
                 lambda r: (
                     f"{r['elements']:10d} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
                     f"{r['forward_min_tb_s']:8.2f} {r['grad_min_tb_s']:9.2f}"

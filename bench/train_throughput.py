@@ -21,7 +21,8 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           remat, a second forward per rollout step for the final observations);
   fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
           the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``: the default on
-          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-bf16``: both;
+          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-bf16``: both; ``fast-fused``:
+          the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
           (``entity_kernel="pallas"``); ``fast-pallas-entity``: with the Pallas normaliser as well;
   one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
@@ -63,6 +64,7 @@ SETTINGS: dict[str, dict] = {
     "fast-noremat": {**_FAST, "remat": False},
     "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
+    "fast-fused": {**_FAST, "normaliser_kernel": "fused"},
     "fast-entity": {**_FAST, "entity_kernel": "pallas"},
     "fast-pallas-entity": {**_FAST, "normaliser_kernel": "pallas", "entity_kernel": "pallas"},
 }

@@ -466,8 +466,8 @@ def test_pairwise_threshold_matches_the_sorted_one() -> None:
     np.testing.assert_allclose(_threshold_pairwise(z, mask), _threshold_sorted(z, mask), atol=1e-6)
 
 
-def _fast_and_reference(attention: str, multi_relational: bool, **fast):
-    kw = dict(multi_relational=multi_relational, hidden=32, qkv_dim=32)
+def _fast_and_reference(attention: str, multi_relational: bool, num_hops: int = 2, **fast):
+    kw = dict(multi_relational=multi_relational, hidden=32, qkv_dim=32, num_hops=num_hops)
     return make_network(attention, **kw, **fast), make_network(
         attention, **kw, fold_entity_attention=False, remat=False
     )
@@ -615,6 +615,25 @@ def test_pallas_entity_kernel_is_the_same_network(attention: str, two_teams: boo
 
     with pytest.raises(ValueError, match="--entity-kernel pallas computes in float32, but --activations is bf"):
         GNNConfig(entity_kernel="pallas", activations="bfloat16").validate()
+
+
+def test_fused_normaliser_is_the_same_network() -> None:
+    """``normaliser_kernel="fused"`` (the whole adaptive normaliser one Pallas kernel per pass, interpret mode here)
+    has the parameters of "xla" (names, shapes, initial values) and, up to float rounding, its outputs. The
+    gradients, every parameter's through the abs() and softplus() outside the kernel included, are held to the
+    "xla" normaliser's in tests/test_normaliser_pallas.py, module by module: at the network's level each call
+    site's interpreted backward takes XLA ~20 s to compile on this CPU, which the suite's time cannot spare."""
+    fast, ref = _fast_and_reference("sparse", False, num_hops=1, normaliser_kernel="fused")
+    obs = stack_obs([random_obs(75 + i, 6, 9) for i in range(2)])
+    one = jax.tree.map(lambda x: x[0], obs)
+    params = jax.jit(ref.init)(jax.random.key(76), one)
+    p_fast = jax.jit(fast.init)(jax.random.key(76), one)
+    assert jax.tree.structure(p_fast) == jax.tree.structure(params)
+    for a, b in zip(jax.tree.leaves(p_fast), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    forward = [jax.jit(jax.vmap(net.apply, in_axes=(None, 0)))(params, obs) for net in (fast, ref)]
+    for a, b in zip(jax.tree.leaves(forward[0]), jax.tree.leaves(forward[1]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
 
 
 def test_pallas_normaliser_network_and_its_triton_lowering() -> None:

@@ -40,13 +40,14 @@ class GNNConfig:
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
     communication graph, which is where the paper puts its sparse attention)."""
 
-    normaliser_kernel: Literal["auto", "xla", "pallas"] = "auto"
-    """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops) or "pallas" (one fused Pallas kernel per
-    pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU). The same
-    network and values; a matter of speed. "auto": "pallas" where JAX runs on one GPU (on an H200, coverage-30
-    sparse: 20.9k env steps/s, compiled in 40 s, where the XLA form spent minutes in XLA's autotuning of its
-    reductions; docs/BENCHMARKS.md, 2026-12-20), else "xla" (on a CPU Pallas only interprets; over several
-    GPUs the kernel's sharding is not measured)."""
+    normaliser_kernel: Literal["auto", "xla", "pallas", "fused"] = "auto"
+    """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops), "pallas" (one fused Pallas kernel per MLP
+    and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU) or "fused" (the
+    whole normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``; not yet compiled
+    or timed on a GPU). The same network and values; a matter of speed. "auto": "pallas" where JAX runs on one
+    GPU (on an H200, coverage-30 sparse: 20.9k env steps/s, compiled in 40 s, where the XLA form spent minutes in
+    XLA's autotuning of its reductions; docs/BENCHMARKS.md, 2026-12-20), else "xla" (on a CPU Pallas only
+    interprets; over several GPUs the kernel's sharding is not measured)."""
 
     entity_kernel: Literal["xla", "pallas"] = "xla"
     """How the entity encoder and the agent-to-entity attention run: "xla" (the ``[N, M, hidden]`` encodings in

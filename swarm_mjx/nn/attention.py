@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -30,6 +30,7 @@ __all__ = [
     "MultiHeadAttention",
     "RelationalAttention",
     "KERNELS",
+    "MLPWeights",
     "SPARSE_INITS",
     "ScalarMLP",
     "check_attention",
@@ -42,7 +43,9 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
-KERNELS: tuple[str, ...] = ("xla", "pallas")
+KERNELS: tuple[str, ...] = ("xla", "pallas", "fused")
+"""How the adaptive normaliser runs: its MLPs in jnp ("xla"), each MLP a Pallas kernel ("pallas",
+``mlp_pallas``), or the whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused", ``normaliser_pallas``)."""
 SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
 
@@ -122,6 +125,16 @@ def _relu_mlp_bwd(res, g):
 relu_mlp.defvjp(_relu_mlp_fwd, _relu_mlp_bwd)
 
 
+class MLPWeights(NamedTuple):
+    """A ``ScalarMLP``'s effective weights (after ``abs()`` where positive, ``softplus`` of the skip's slopes)."""
+
+    w1: jax.Array  # [d, K]
+    b1: jax.Array  # [K]
+    w2: jax.Array  # [K]
+    b2: jax.Array  # []
+    skip: jax.Array | None  # [d] slopes, None without a skip
+
+
 class ScalarMLP(nn.Module):
     """One-hidden-layer ReLU MLP ``R^d -> R`` applied over the last axis: ``[..., d] -> [...]``.
 
@@ -141,11 +154,13 @@ class ScalarMLP(nn.Module):
     """Recompute the hidden layer in the backward pass instead of storing it (``relu_mlp``)."""
     kernel: str = "xla"
     """"xla": the jnp form above (``remat`` picks its backward); "pallas": ``mlp_pallas.relu_mlp_pallas``, one
-    fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU). Same values."""
+    fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU). Same values.
+    ("fused" is ``AdaptiveSparsemax``'s, which then reads ``weights`` instead of calling the MLP.)"""
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
-        d = x.shape[-1]
+    def weights(self, d: int) -> MLPWeights:
+        """The effective weights for ``d`` inputs, created on first use (w1, b1, w2, b2, skip: the parameters'
+        names, shapes and creation order, on which their initial values depend)."""
         init = nn.initializers.lecun_normal()
         w1 = self.param("w1", init, (d, self.hidden))
         # Spread the hidden kinks over the usual logit range; zero biases would put every kink at 0 and
@@ -157,21 +172,30 @@ class ScalarMLP(nn.Module):
         b2 = self.param("b2", nn.initializers.zeros, (1,))
         if self.positive:
             w1, w2 = jnp.abs(w1), jnp.abs(w2)
-        # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
-        # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
-        # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
-        if check_kernel(self.kernel) == "pallas":
-            from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
-
-            mlp = relu_mlp_pallas
-        else:
-            mlp = relu_mlp if self.remat else _relu_mlp
-        out = mlp(x, w1, b1, w2[:, 0])[..., None] + b2
+        slope = None
         if self.skip:
             raw = self.param("skip", nn.initializers.constant(_softplus_inverse(self.skip_init)), (d,))
             slope = nn.softplus(raw)
-            out = out + sum(x[..., i, None] * slope[i] for i in range(d))
-        return out[..., 0]
+        return MLPWeights(w1, b1, w2[:, 0], b2[0], slope)
+
+    def __call__(self, x: jax.Array) -> jax.Array:
+        d = x.shape[-1]
+        w = self.weights(d)
+        # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
+        # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
+        # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
+        if self.kernel == "pallas":
+            from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
+
+            mlp = relu_mlp_pallas
+        elif self.kernel == "xla":
+            mlp = relu_mlp if self.remat else _relu_mlp
+        else:
+            raise ValueError(f"ScalarMLP.kernel must be 'xla' or 'pallas', got {self.kernel!r}")
+        out = mlp(x, w.w1, w.b1, w.w2) + w.b2
+        if w.skip is not None:
+            out = out + sum(x[..., i] * w.skip[i] for i in range(d))
+        return out
 
 
 class AdaptiveSparsemax(nn.Module):
@@ -208,7 +232,9 @@ class AdaptiveSparsemax(nn.Module):
     """"paper" or "sparsemax": start as plain sparsemax (a variant; see above). Needs ``strict``.
     (Not named ``init``: that is flax's ``Module.init``.)"""
     kernel: str = "xla"
-    """How the MLPs run: "xla" or "pallas" (``ScalarMLP.kernel``; same values)."""
+    """How the MLPs run: "xla" or "pallas" (``ScalarMLP.kernel``), or "fused": the whole of ``scores`` one Pallas
+    kernel per pass (``normaliser_pallas``; its backward always recomputes, whatever ``remat``), over the MLPs' own
+    parameters. Same parameters and values."""
 
     def setup(self) -> None:
         check_pool(self.pool)
@@ -216,7 +242,8 @@ class AdaptiveSparsemax(nn.Module):
             raise ValueError("start='sparsemax' needs strict=True: G starts as its skip term, which strict adds")
         h1, h2, h_psi = self.hidden
         start = {"out_scale": 0.01, "skip_init": 1.0} if self.start == "sparsemax" else {}
-        run = {"remat": self.remat, "kernel": check_kernel(self.kernel)}
+        # "fused" reads the MLPs' weights, never calls them: they are the "xla" network's modules and parameters.
+        run = {"remat": self.remat, "kernel": "xla" if check_kernel(self.kernel) == "fused" else self.kernel}
         self.phi1 = ScalarMLP(h1, positive=True, skip=self.strict, **run, **start)
         self.phi2 = ScalarMLP(h2, **run, **start)
         self.psi = ScalarMLP(h_psi, positive=True, skip=self.strict, **run, **start)
@@ -235,6 +262,11 @@ class AdaptiveSparsemax(nn.Module):
         """
         x = jnp.asarray(x, jnp.float32)
         mask = jnp.ones(x.shape, bool) if mask is None else jnp.broadcast_to(mask, x.shape)
+        if self.kernel == "fused":
+            from swarm_mjx.nn.normaliser_pallas import adaptive_scores_pallas  # noqa: PLC0415 -- where asked for
+
+            weights = (self.phi1.weights(1), self.phi2.weights(1), self.psi.weights(2))
+            return adaptive_scores_pallas(x, mask, *weights, self.gamma(), pool=self.pool)
         x = jnp.where(mask, x, 0)
         own = self.phi1(x[..., None])
         pooled = jnp.sum(jnp.where(mask, self.phi2(x[..., None]), 0), axis=-1, keepdims=True)

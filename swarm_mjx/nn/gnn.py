@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from swarm_mjx.nn.attention import (
-    KERNELS,
     MultiHeadAttention,
     RelationalAttention,
     check_attention,
@@ -104,8 +103,9 @@ class SwarmGNN(nn.Module):
         (the encodings ``[N, M, hidden]`` in memory) or "pallas" (``swarm_mjx.nn.entity_pallas``: fused kernels
         that recompute the encodings in the backward pass and never store them; needs
         ``fold_entity_attention`` and float32 activations). The same parameters and values.
-      normaliser_kernel: how the adaptive normaliser's MLPs run: "xla" (jnp; ``remat`` picks the backward) or
-        "pallas" (one fused Pallas kernel per pass, always recomputing; ``ScalarMLP.kernel``). Same values.
+      normaliser_kernel: how the adaptive normaliser's MLPs run: "xla" (jnp; ``remat`` picks the backward),
+        "pallas" (one fused Pallas kernel per MLP and pass, always recomputing; ``ScalarMLP.kernel``) or "fused"
+        (the whole normaliser's scores one Pallas kernel per pass; ``swarm_mjx.nn.normaliser_pallas``). Same values.
       entity_attention: the agent-to-entity attention's normaliser; None: the same as ``attention`` (the
         paper names sparse attention for the communication graph only; "dense" makes the three networks
         differ in the graph alone).
@@ -229,11 +229,14 @@ class SwarmGNN(nn.Module):
         return logits, value, aux
 
 
+ENTITY_KERNELS: tuple[str, ...] = ("xla", "pallas")  # the normaliser's KERNELS have "fused" too, this path not
+
+
 def check_entity_kernel(kernel: str, fold: bool, dtype: Any) -> str:
     """Return ``kernel`` if it names a way to run the entity path that fits ``fold`` and ``dtype``, else raise a
     ValueError saying what was expected."""
-    if kernel not in KERNELS:
-        raise ValueError(f"unknown entity_kernel {kernel!r}; valid: {', '.join(KERNELS)}")
+    if kernel not in ENTITY_KERNELS:
+        raise ValueError(f"unknown entity_kernel {kernel!r}; valid: {', '.join(ENTITY_KERNELS)}")
     if kernel == "pallas" and not fold:
         raise ValueError("entity_kernel='pallas' needs fold_entity_attention=True (the kernels fold the keys)")
     if kernel == "pallas" and dtype is not None and jnp.dtype(dtype) != jnp.float32:

@@ -10,8 +10,8 @@ A call of ``train`` takes the unfinished runs in a fixed order, resumes each fro
 (fresh episodes; ``swarm_mjx.driver``), trains until its wall-clock budget is spent (stopping between jitted
 chunks, saved) and packs what it changed into bundles of at most 16 MiB (``bundle-<UTC time>[-<i>of<n>].tar.gz``):
 per run its portable checkpoint, ``config.json``, ``metrics.jsonl``, ``eval.jsonl`` (the greedy evaluations
-every 320 training episodes), ``progress.json`` (the checkpoint's counters) and, once finished, ``eval.json``.
-``unpack`` puts those into ``results/``; the next call continues from there.
+every 320 training episodes) and, once finished, ``eval.json``. ``unpack`` puts those into ``results/`` with
+``progress.json`` (the checkpoint's counters, written from it); the next call continues from there.
 
 The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``) and kept only on the machine
 that unpacks; everything else in ``results/`` is small and committed, and ``progress``, ``finished``, the status
@@ -65,8 +65,8 @@ PROGRESS = "progress.json"
 git-ignored, so that a clone without checkpoints still knows each run's progress."""
 COUNTERS = ("update", "env_steps", "episodes")
 FILES = (runs.PORTABLE, "config.json", "metrics.jsonl", "eval.jsonl", "eval.json", PROGRESS)
-"""A run's files in ``results/<run>/`` and in a bundle (bundles written before ``progress.json`` existed have
-none: ``unpack`` derives it from the bundle's checkpoint)."""
+"""A run's files in ``results/<run>/`` and in a bundle (``unpack`` writes ``progress.json`` from the bundle's
+checkpoint, whatever copy the bundle holds)."""
 CARRY_LIMIT = 24 * 2**20
 """Bytes of checkpoints ``carry_paths`` names by default: the GPU machine receives at most 64 MiB of working
 tree and carried paths, and the wheels (``.whl/``) take 38 of them."""
@@ -202,6 +202,13 @@ def finished(folder: Path, entry: Entry) -> bool:
     return done and (folder / "eval.json").is_file()
 
 
+def source_finished(source: Path, name: str, by_name: dict[str, Entry]) -> bool:
+    """Whether the curriculum source ``name`` is finished in its folder ``source``: by its manifest entry where
+    ``by_name`` has one, else (a run of another manifest) once evaluated (``eval.json``)."""
+    known = by_name.get(name)
+    return finished(source, known) if known else (source / "eval.json").is_file()
+
+
 def status_lines(entries: list[Entry], results: Path) -> list[str]:
     lines = []
     for e in entries:
@@ -241,8 +248,8 @@ def carry_paths(
             continue
         if entry.source is None:
             continue  # a new run: nothing to carry
-        source, known = results / entry.source, by_name.get(entry.source)
-        if not (finished(source, known) if known else (source / "eval.json").is_file()):
+        source = results / entry.source
+        if not source_finished(source, entry.source, by_name):
             continue  # it waits for its source, which trains first
         if (source / runs.PORTABLE).is_file():
             wanted.append(source / runs.PORTABLE)
@@ -318,9 +325,7 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
             if entry.source is not None:
                 here = touched.get(entry.source, {}).get("finished")  # finished earlier in this call
                 source = scratch / entry.source if here else results / entry.source
-                known = by_name.get(entry.source)  # else: a run of another manifest, finished once evaluated
-                done = finished(source, known) if known else (source / "eval.json").is_file()
-                if not (here or done):
+                if not (here or source_finished(source, entry.source, by_name)):
                     print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
                     held += 1
                     continue
@@ -343,10 +348,7 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
             run_dir = resume or scratch / entry.name
             cfg = dataclasses.replace(entry.cfg, run=_out(entry, run_dir))
             outcome = driver.run(cfg, resume=resume, deadline=deadline)
-            counters = _counters(run_dir / runs.PORTABLE) if (run_dir / runs.PORTABLE).is_file() else {}
-            if counters:
-                runs.write_json(run_dir / PROGRESS, counters)  # the bundle's copy, beside the checkpoint
-            touched[entry.name] = {"finished": outcome.finished, **counters}
+            touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
             estimate = max(estimate, _size(run_dir))
             if outcome.signal is not None:
                 break

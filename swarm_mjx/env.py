@@ -20,6 +20,7 @@ from flax import struct
 from mujoco import mjx
 
 from swarm_mjx import assign_pallas, contact
+from swarm_mjx.pallas_grid import one_gpu
 from swarm_mjx.scenes import compose
 
 # Discrete actions, MAPE's order: no-op, -x, +x, -y, +y (a unit control; the actuator gear sets the force).
@@ -144,8 +145,7 @@ class EnvConfig:
         'jax'."""
         if self.assignment_impl != "auto":
             return self.assignment_impl
-        gpu = (backend or jax.default_backend()) == "gpu"
-        return "pallas" if gpu and jax.device_count() == 1 and n <= assign_pallas.MAX_N else "jax"
+        return "pallas" if one_gpu(backend) and n <= assign_pallas.MAX_N else "jax"
 
     @property
     def timestep(self) -> float:

@@ -6,12 +6,12 @@ import dataclasses
 import functools
 from typing import Literal
 
-import jax
 import jax.numpy as jnp
 
 from swarm_mjx import ppo, sharding
 from swarm_mjx.learners.base import Learner, LearnerSpec, check_positive
 from swarm_mjx.nn import SwarmGNN, make_network
+from swarm_mjx.pallas_grid import one_gpu
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +79,7 @@ class GNNConfig:
         """``normaliser_kernel`` with "auto" resolved for the backend JAX runs on now."""
         if self.normaliser_kernel != "auto":
             return self.normaliser_kernel
-        return "pallas" if jax.default_backend() == "gpu" and jax.device_count() == 1 else "xla"
+        return "pallas" if one_gpu() else "xla"
 
     def validate(self) -> None:
         check_positive(self, ("hidden",))

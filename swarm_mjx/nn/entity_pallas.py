@@ -70,7 +70,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as plgpu
 
-from swarm_mjx.pallas_grid import triton_options
+from swarm_mjx.pallas_grid import is_pow2, pow2, triton_options
 
 __all__ = [
     "BLOCKS",
@@ -103,14 +103,6 @@ def default_precision() -> str:
     at 14.4k)."""
     asked = str(jax.config.jax_default_matmul_precision or "default").lower()
     return "highest" if asked in ("highest", "float32") else "tf32"
-
-
-def _pow2(n: int) -> int:
-    return 1 << max(0, (n - 1).bit_length())
-
-
-def _is_pow2(n: int) -> bool:
-    return n >= 1 and not n & (n - 1)
 
 
 # --- the spec ------------------------------------------------------------------------------------------------
@@ -370,10 +362,10 @@ class _Opts(NamedTuple):
 def _layout(opts: _Opts, n: int, m: int, h: int) -> tuple[_Block, int]:
     """The kernel configuration for ``N = n`` agents, ``m`` entities and ``h`` heads, and the padded agent
     count ``Np`` (a multiple of ``A * K``)."""
-    mp = _pow2(m)
+    mp = pow2(m)
     agents = max(1, opts.pairs // mp)
-    hp = max(_pow2(h), 16 // min(agents, 16))
-    blocks = min(opts.blocks, _pow2(-(-n // agents)))  # no more blocks per program than a group has
+    hp = max(pow2(h), 16 // min(agents, 16))
+    blocks = min(opts.blocks, pow2(-(-n // agents)))  # no more blocks per program than a group has
     span = agents * blocks
     cfg = _Block(opts.op, agents, mp, hp, blocks, opts.interpret, opts.num_warps, opts.num_stages, opts.precision)
     return cfg, -(-n // span) * span
@@ -384,7 +376,7 @@ def _pack(opts: _Opts, e, w1, b1, w2, b2, y, g=None):
     n, m, f = e.shape
     h = y.shape[1]
     cfg, np_ = _layout(opts, n, m, h)
-    mp, hp, fp = cfg.mp, cfg.hp, _pow2(f)
+    mp, hp, fp = cfg.mp, cfg.hp, pow2(f)
     d = w2.shape[0]
     pairs = jnp.pad(e, ((0, np_ - n), (0, mp - m), (0, fp - f))).reshape(np_ * mp, fp).T[None]
 
@@ -455,7 +447,7 @@ def _check(name: str, last: str, e, w1, b1, w2, b2, y) -> None:
     ok = ok and y_s[-1] == (d if last == "qk" else e_s[-2])
     if not ok:
         raise ValueError(f"{expected}; got {shapes}")
-    if d < 16 or not _is_pow2(d):
+    if d < 16 or not is_pow2(d):
         raise ValueError(f"{name}: the encoding width D must be a power of two >= 16, got D = {d}")
     bad = [f"{k} {jnp.result_type(v)}" for k, v in args.items() if jnp.result_type(v) != jnp.float32]
     if bad:
@@ -463,11 +455,11 @@ def _check(name: str, last: str, e, w1, b1, w2, b2, y) -> None:
 
 
 def _options(name: str, op: str, interpret, pairs, blocks, num_warps, num_stages, precision) -> _Opts:
-    if pairs < 16 or not _is_pow2(pairs):
+    if pairs < 16 or not is_pow2(pairs):
         raise ValueError(f"{name}: pairs must be a power of two >= 16, got {pairs}")
-    if not _is_pow2(blocks):
+    if not is_pow2(blocks):
         raise ValueError(f"{name}: blocks must be a power of two >= 1, got {blocks}")
-    if not _is_pow2(num_warps):
+    if not is_pow2(num_warps):
         raise ValueError(f"{name}: num_warps must be a power of two, got {num_warps}")
     if num_stages is not None and num_stages < 1:
         raise ValueError(f"{name}: num_stages must be None (Pallas's default) or >= 1, got {num_stages}")

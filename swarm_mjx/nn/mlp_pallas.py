@@ -35,16 +35,12 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
-from swarm_mjx.pallas_grid import fold_batch_into_grid, triton_options
+from swarm_mjx.pallas_grid import fold_batch_into_grid, pow2, triton_options
 
 __all__ = ["BLOCK", "relu_mlp_pallas"]
 
 BLOCK = 128  # elements per program (coverage-30's 3600 per env and head set pad to 3712: 3% waste)
 NUM_WARPS = 4  # Triton warps per program; to be tuned on a GPU
-
-
-def _pow2(n: int) -> int:
-    return 1 << max(0, (n - 1).bit_length())
 
 
 def _pre(x_ref, w1_ref, b1_ref):
@@ -141,7 +137,7 @@ def _pack(x, w1, b1, w2, block: int):
     """Flat, padded kernel operands (one group) from ``relu_mlp``'s ``x [..., d]``, ``w1 [d, K]``, ``b1 [K]``,
     ``w2 [K]``; and the element count."""
     d, k = w1.shape
-    kp = _pow2(k)
+    kp = pow2(k)
     flat = jnp.asarray(x, jnp.float32).reshape(-1, d).T  # [d, E]
     e = flat.shape[1]
     ep = max(block, -(-e // block) * block)

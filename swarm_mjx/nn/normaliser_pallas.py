@@ -80,7 +80,7 @@ import jax.numpy as jnp
 from jax import lax
 from jax.experimental import pallas as pl
 
-from swarm_mjx.pallas_grid import fold_batch_into_grid, triton_options
+from swarm_mjx.pallas_grid import fold_batch_into_grid, is_pow2, pow2, triton_options
 
 __all__ = ["BLOCKS", "ELEMENTS", "NUM_WARPS", "adaptive_scores_pallas"]
 
@@ -93,14 +93,6 @@ _PHI1, _PHI2 = 0, 3  # phi's w1, b1, w2 at these rows and the next two
 _VA, _VB, _C1, _V2 = range(4)  # psi's rows
 _B2_1, _S1, _B2_2, _C2, _SA, _SB, _GAMMA = range(7)  # the scalars
 _PHI_ROWS, _SCALARS = 8, 8
-
-
-def _pow2(n: int) -> int:
-    return 1 << max(0, (n - 1).bit_length())
-
-
-def _is_pow2(n: int) -> bool:
-    return n >= 1 and not n & (n - 1)
 
 
 class _Cfg(NamedTuple):
@@ -331,7 +323,7 @@ def _pack_tiles(x, mask, rows_p: int, dp: int):
 
 def _forward(cfg: _Cfg, rows_p: int, x, mask, phi, psi, scalars):
     rows, d = x.shape
-    dp = _pow2(d)
+    dp = pow2(d)
     (out,) = _calls(cfg)[0](*_pack_tiles(x, mask, rows_p, dp), phi[None], psi[None], scalars[None])
     return out[0, :rows, :d]
 
@@ -348,7 +340,7 @@ def _scores_fwd(cfg, rows_p, x, mask, phi, psi, scalars):
 def _scores_bwd(cfg, rows_p, res, g):
     x, mask, phi, psi, scalars = res
     rows, d = x.shape
-    dp = _pow2(d)
+    dp = pow2(d)
     xs, ms = _pack_tiles(x, mask, rows_p, dp)
     g_x, g_phi, g_psi, g_s = _calls(cfg)[1](xs, ms, _pack_rows(g, rows_p, dp), phi[None], psi[None], scalars[None])
     return g_x[0, :rows, :d], None, g_phi[0].sum(0), g_psi[0].sum(0), g_s[0].sum(0)
@@ -368,7 +360,7 @@ def _slope(mlp, i: int):
 def _pack_weights(phi1, phi2, psi, gamma):
     """``phi [8, Kp]``, ``psi [4, K3p]`` and ``scalars [8]`` from the MLPs' effective weights (differentiable: the
     kernel's weight gradients come back through these pads and stacks)."""
-    kp, k3p = _pow2(max(phi1.b1.shape[0], phi2.b1.shape[0])), _pow2(psi.b1.shape[0])
+    kp, k3p = pow2(max(phi1.b1.shape[0], phi2.b1.shape[0])), pow2(psi.b1.shape[0])
     phi_rows = [phi1.w1[0], phi1.b1, phi1.w2, phi2.w1[0], phi2.b1, phi2.w2]
     phi = jnp.stack([_row(v, kp) for v in phi_rows] + [jnp.zeros(kp, jnp.float32)] * (_PHI_ROWS - len(phi_rows)))
     psi_packed = jnp.stack([_row(v, k3p) for v in (psi.w1[0], psi.w1[1], psi.b1, psi.w2)])
@@ -442,15 +434,15 @@ def adaptive_scores_pallas(
     if pool not in ("sum", "mean"):
         raise ValueError(f"adaptive_scores_pallas: unknown pool {pool!r}; valid: sum, mean")
     for name, value in (("rows", 1 if rows is None else rows), ("blocks", blocks), ("num_warps", num_warps)):
-        if not _is_pow2(value):
+        if not is_pow2(value):
             raise ValueError(f"adaptive_scores_pallas: {name} must be a power of two, got {value}")
     x = jnp.asarray(x, jnp.float32)
     mask = jnp.ones(x.shape, bool) if mask is None else jnp.broadcast_to(jnp.asarray(mask, bool), x.shape)
     d = x.shape[-1]
     flat = x.reshape(-1, d)
-    r = int(rows) if rows is not None else max(1, ELEMENTS // _pow2(d))
+    r = int(rows) if rows is not None else max(1, ELEMENTS // pow2(d))
     tiles = -(-flat.shape[0] // r)
-    span = min(int(blocks), _pow2(tiles)) * r  # rows per backward program
+    span = min(int(blocks), pow2(tiles)) * r  # rows per backward program
     rows_p = max(1, -(-flat.shape[0] // span)) * span
     hidden = (int(phi1.b1.shape[0]), int(phi2.b1.shape[0]), int(psi.b1.shape[0]))
     if interpret is None:

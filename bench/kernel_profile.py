@@ -9,6 +9,12 @@ groups it; ``bwd:`` marks the backward pass), and prints the largest shares.
 
     python bench/kernel_profile.py --scene coverage --attention sparse --setting fast-pallas --num-envs 4096
 
+XLA's GPU command buffers are turned off (``--xla_gpu_enable_command_buffer=``, unless ``--command-buffers`` or
+``XLA_FLAGS`` names them): with them on, the trace shows one ``command_buffer`` kernel per captured graph and no
+instruction names (on an H200, 2026-12-21: 90% of an update in one of them, 0% matched), and off they cost
+nothing measurable (6086 against 6072 ms of device time). The report ends with a roll-up of every group by the
+part of the network it belongs to (``block``).
+
 Which events count: on a GPU the trace's "XLA Ops" line of the device (one event per HLO instruction run,
 kernels of a fusion or a custom call such as a Pallas kernel together), else its streams' kernel events by
 their ``hlo_op``; on a CPU the XLA client threads' instruction events. Time is summed over events, so a loop
@@ -20,6 +26,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import os
 import sys
 import time
 from collections import defaultdict
@@ -86,6 +93,21 @@ def where(op_name: str) -> str:
     return hlo_bytes._where(op_name)
 
 
+def block(where_: str) -> str:
+    """The part of the network a ``where`` group belongs to, for the report's roll-up: the adaptive normaliser's
+    ``psi``, its ``phi`` MLPs or the rest of it, else the network's first module (``entity_encoder``,
+    ``message_attention``, ...), else "outside the network" (env, loss, optimiser); ``bwd:`` kept."""
+    bwd, path = where_.startswith("bwd: "), where_.removeprefix("bwd: ")
+    parts = path.split("/")
+    if "normaliser" in path:
+        name = "normaliser: psi" if "/psi/" in path else "normaliser: phi" if "/phi" in path else "normaliser: rest"
+    elif parts[0] in ("SwarmGNN", "MLPPolicy"):
+        name = parts[1] if len(parts) > 2 else f"{parts[0]} (its own operations)"
+    else:
+        name = "outside the network"
+    return f"{name} (backward)" if bwd else name
+
+
 def grouped(times: dict[str, dict], instrs: list[dict], top: int) -> dict:
     """``times`` added up per JAX operation (``where`` of each instruction's ``op_name``); a name that is no
     instruction of ``instrs`` is its own group, marked ``[kernel]``."""
@@ -101,8 +123,15 @@ def grouped(times: dict[str, dict], instrs: list[dict], top: int) -> dict:
         if t["us"] > g["largest_us"]:
             g["largest"], g["largest_us"] = (f"{name}: {r['opcode']} {r['shape']}" if r else name), t["us"]
     order = sorted(groups.items(), key=lambda kv: -kv[1]["us"])
+    blocks: dict[str, float] = defaultdict(float)
+    for k, g in groups.items():
+        blocks[block(k)] += g["us"]
     return {
         "total_ms": total / 1e3,
+        "blocks": [
+            {"block": k, "ms": us / 1e3, "share": us / max(total, 1e-9)}
+            for k, us in sorted(blocks.items(), key=lambda kv: -kv[1])
+        ],
         "matched_share": sum(t["us"] for n, t in times.items() if n in by_name) / max(total, 1e-9),
         "top": [
             {"where": k, "ms": g["us"] / 1e3, "share": g["us"] / max(total, 1e-9), "runs": g["count"],
@@ -120,6 +149,9 @@ def _print(report: dict) -> None:
     print(f"{'ms':>9s} {'share':>6s} {'runs':>6s}  where  [largest instruction]")
     for r in report["top"]:
         print(f"{r['ms']:9.2f} {r['share']:6.1%} {r['runs']:6d}  {r['where']}  [{r['largest']}]")
+    print(f"\n{'ms':>9s} {'share':>6s}  part of the network (every group)")
+    for r in report["blocks"]:
+        print(f"{r['ms']:9.2f} {r['share']:6.1%}  {r['block']}")
 
 
 def main() -> None:
@@ -134,7 +166,15 @@ def main() -> None:
     p.add_argument("--top", type=int, default=30)
     p.add_argument("--trace-dir", type=Path, default=Path("bench/results/kernel_trace"))
     p.add_argument("--out", type=Path, default=Path("bench/results/kernel_profile.json"))
+    p.add_argument(
+        "--command-buffers",
+        action="store_true",
+        help="keep XLA's GPU command buffers on (its default): the trace then shows one kernel per captured graph "
+        "and no instruction names; off by default here (on an H200 the update took the same time either way)",
+    )
     args = p.parse_args()
+    if not args.command_buffers and "xla_gpu_enable_command_buffer" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_gpu_enable_command_buffer=").strip()
 
     import jax
     import train_throughput as tt

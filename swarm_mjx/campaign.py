@@ -14,12 +14,13 @@ every 320 training episodes) and, once finished, ``eval.json``. ``unpack`` puts 
 ``progress.json`` (the checkpoint's counters, written from it); the next call continues from there.
 
 The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``) and kept only on the machine
-that unpacks; everything else in ``results/`` is small and committed, and ``progress``, ``finished``, the status
-and the report read ``progress.json`` where the checkpoint is absent (a clean clone). A GPU call therefore sees
-only the checkpoints it is given: it names ``carry_paths``' paths (``train/campaign.py --carry``) in its carry
-list. ``train`` never restarts a run whose checkpoint did not travel (it skips it, naming the path to carry) and
-a curriculum run whose finished source's checkpoint is not there waits; a finished run needs none. The
-manifest is JSON::
+that unpacks, as is a finished run's ``params.npz`` (its parameters alone, a third of that, written by ``unpack``:
+what a curriculum run starts from and a call carries); everything else in ``results/`` is small and committed,
+and ``progress``, ``finished``, the status and the report read ``progress.json`` where the checkpoint is absent
+(a clean clone). A GPU call therefore sees only the checkpoints it is given: it names ``carry_paths``' paths
+(``train/campaign.py --carry``) in its carry list. ``train`` never restarts a run whose checkpoint did not
+travel (it skips it, naming the path to carry) and a curriculum run whose finished source's parameters are not
+there waits; a finished run needs none. The manifest is JSON::
 
     {"defaults": {"algo": "ppo", "preset": "gpu", "seeds": 3, "total_steps": 20000000, "set": {}},
      "grid": [{"scene": "coverage", "n_agents": [30], "attention": ["sparse", "dense", "sparsemax"]}]}
@@ -209,13 +210,23 @@ def source_finished(source: Path, name: str, by_name: dict[str, Entry]) -> bool:
     return finished(source, known) if known else (source / "eval.json").is_file()
 
 
+def start_file(source: Path) -> Path | None:
+    """The file in the finished run folder ``source`` that a curriculum run's parameters come from: its
+    parameters alone (``params.npz``) where they are, else its portable checkpoint; None if neither is here."""
+    for name in (runs.PARAMS, runs.PORTABLE):
+        if (source / name).is_file():
+            return source / name
+    return None
+
+
 def status_lines(entries: list[Entry], results: Path) -> list[str]:
     lines = []
+    width = max((len(e.name) for e in entries), default=0)
     for e in entries:
         meta = progress(results / e.name) or {"env_steps": 0}
         done = finished(results / e.name, e)
         steps = f"{meta['env_steps']:>12,} / {e.cfg.learner.total_steps:,} env steps"
-        line = f"{'done' if done else 'todo'}  {e.name:28s} {steps}"
+        line = f"{'done' if done else 'todo'}  {e.name:{width}s} {steps}"
         if not done and _stranded(results / e.name):
             line += f"  (its {runs.PORTABLE} is not here)"
         lines.append(line)
@@ -227,7 +238,8 @@ def carry_paths(
 ) -> list[Path]:
     """The checkpoints the next ``train`` call needs, in the order it would take them: per unfinished run of
     ``entries`` its own ``results/<run>/portable.npz`` where it has one (it continues from it), else, for a
-    curriculum run whose source is finished, the source's (its parameters start the run); each path once. Stops
+    curriculum run whose source is finished, the source's parameters alone (``params.npz``, written from its
+    checkpoint here if need be: a third of its size, and all the run starts from); each path once. Stops
     before the paths' total size would pass ``limit_bytes`` or their number ``max_paths``, saying so on stderr,
     as it does for a checkpoint that is needed but not on this machine."""
 
@@ -251,8 +263,11 @@ def carry_paths(
         source = results / entry.source
         if not source_finished(source, entry.source, by_name):
             continue  # it waits for its source, which trains first
-        if (source / runs.PORTABLE).is_file():
-            wanted.append(source / runs.PORTABLE)
+        if not (source / runs.PARAMS).is_file() and (source / runs.PORTABLE).is_file():
+            runs.save_params_only(source / runs.PORTABLE, source / runs.PARAMS)  # unpacked before params.npz
+            note(f"{entry.name}: wrote {source / runs.PARAMS} (its start: {entry.source}'s parameters alone)")
+        if (source / runs.PARAMS).is_file():
+            wanted.append(source / runs.PARAMS)
         else:
             note(f"{entry.name}: {source / runs.PORTABLE} (its start) is not on this machine; the run waits for it")
     wanted = list(dict.fromkeys(wanted))
@@ -329,10 +344,10 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
                     print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
                     held += 1
                     continue
-                if not (folder / runs.PORTABLE).is_file() and not (source / runs.PORTABLE).is_file():
+                if not (folder / runs.PORTABLE).is_file() and start_file(source) is None:
                     print(
-                        f"{entry.name}: waits for {source / runs.PORTABLE}: {entry.source} is finished but its "
-                        "checkpoint (its parameters start this run) is not here; carry it (train/campaign.py --carry)",
+                        f"{entry.name}: waits for {source / runs.PARAMS}: {entry.source} is finished but its "
+                        "parameters (they start this run) are not here; carry them (train/campaign.py --carry)",
                         flush=True,
                     )
                     held += 1
@@ -464,6 +479,8 @@ def unpack(bundle: Path, results: Path) -> list[str]:
                 if (new / f).is_file():
                     shutil.copy2(new / f, dst / (f + ".tmp"))
                     (dst / (f + ".tmp")).replace(dst / f)  # atomic per file
+            if (dst / "eval.json").is_file():  # finished: its parameters alone, what a curriculum carries
+                runs.save_params_only(dst / runs.PORTABLE, dst / runs.PARAMS)
             updated.append(name)
             print(f"{name}: update {got['update']} ({got['env_steps']:,} env steps)", flush=True)
     logged = runs.read_rows(results / CALLS) if (results / CALLS).is_file() else []

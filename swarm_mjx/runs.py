@@ -256,6 +256,26 @@ def _read_portable(path: Path, prefix: str = "") -> tuple[dict[str, np.ndarray],
     return stored, meta
 
 
+PARAMS = "params.npz"
+"""A finished run's parameters alone (``save_params_only``), beside its portable checkpoint: what a curriculum run
+starts from (``--init-from`` a run folder reads it where the checkpoint is absent), a third of its size (no Adam
+moments), so that a GPU call can carry more of them."""
+
+
+def save_params_only(portable: Path, out: Path) -> Path:
+    """Write the parameters and meta of the portable checkpoint ``portable`` alone to ``out`` (atomically), a
+    file ``load_params`` reads as it reads the whole checkpoint; ``out``. ValueError naming ``portable`` if it is
+    not a portable checkpoint or holds no parameters."""
+    stored, meta = _read_portable(portable, ".params")
+    if not stored:
+        raise ValueError(f"{portable} holds no parameters (no array named .params...)")
+    tmp = out.with_name(out.name + ".tmp")
+    with tmp.open("wb") as f:
+        np.savez(f, __meta__=np.array(json.dumps(plain(meta))), **stored)
+    os.replace(tmp, out)
+    return out
+
+
 class ParamsOnly(NamedTuple):
     """A portable checkpoint cut to its parameters (a shipped policy): the same array names as a run's."""
 

@@ -7,6 +7,7 @@ import importlib.util
 import json
 import tarfile
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
@@ -94,6 +95,8 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     assert _updates(results, SHORT) == [1, 2] and (results / SHORT / "eval.json").is_file()  # finished
     for name in campaign.FILES:
         assert (results / SHORT / name).is_file(), name
+    # Finished, it has its parameters alone beside its checkpoint: what a curriculum run from it carries.
+    assert (results / SHORT / runs.PARAMS).stat().st_size < (results / SHORT / runs.PORTABLE).stat().st_size
     ev = runs.read_rows(results / SHORT / "eval.jsonl")
     assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
     assert len(ev[0]["success_rate"]) == 1  # a list per seed
@@ -213,14 +216,20 @@ CURRICULUM = {  # coverage-2-sparse, coverage-2-dense, coverage-3-sparse-cur, co
 }
 
 
+class _State(NamedTuple):
+    params: np.ndarray
+    opt_state: np.ndarray
+
+
 def _fake_run(folder: Path, update: int, *, checkpoint: bool = True, evaluated: bool = False, size: int = 8) -> dict:
     """A run folder as ``unpack`` leaves it, without training: ``progress.json``, the checkpoint (``size``
     floats of parameters) unless ``checkpoint`` is False, ``eval.json`` if ``evaluated``. Returns the counters."""
     counters = {"update": update, "env_steps": 64 * update, "episodes": [2.0 * update]}
     folder.mkdir(parents=True, exist_ok=True)
     runs.write_json(folder / campaign.PROGRESS, counters)
-    if checkpoint:
-        runs.save_portable(folder / runs.PORTABLE, {"params": np.zeros(size, np.float32)}, counters)
+    if checkpoint:  # parameters and, three times their size, optimiser moments, as a run's state holds
+        state = _State(np.zeros(size, np.float32), np.zeros(3 * size, np.float32))
+        runs.save_portable(folder / runs.PORTABLE, state, counters)
     if evaluated:
         runs.write_json(folder / "eval.json", {"success_rate": 1.0})
     return counters
@@ -264,7 +273,7 @@ def test_train_skips_runs_whose_checkpoint_did_not_travel(tmp_path, capsys, monk
         f"{dense.name}: skipped, not restarted: results/ records update 1 but {results / dense.name / runs.PORTABLE}"
         in out
     )
-    assert f"{sparse_cur.name}: waits for {results / short.name / runs.PORTABLE}: {short.name} is finished" in out
+    assert f"{sparse_cur.name}: waits for {results / short.name / runs.PARAMS}: {short.name} is finished" in out
     assert f"{dense_cur.name}: waits for {dense.name} to finish" in out
     assert "nothing trained: the 3 unfinished runs wait" in out
     assert campaign.progress(results / dense.name)["update"] == 1 and not (tmp_path / "lease").exists()
@@ -277,9 +286,15 @@ def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):
     assert campaign.carry_paths(entries, results) == []  # nothing trained yet: every run starts from scratch
     _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # finished: a source only
     _fake_run(results / dense.name, 1, size=4096)  # unfinished: continues from its checkpoint
-    mine, source = results / dense.name / runs.PORTABLE, results / short.name / runs.PORTABLE
-    assert campaign.carry_paths(entries, results) == [mine, source]  # dense-cur waits: its source is unfinished
-    assert capsys.readouterr().err == ""
+    mine, source = results / dense.name / runs.PORTABLE, results / short.name / runs.PARAMS
+    # dense-cur waits: its source is unfinished. The finished source travels as its parameters alone, written
+    # here from its checkpoint (it was unpacked before params.npz existed), a quarter of the checkpoint here.
+    assert campaign.carry_paths(entries, results) == [mine, source]
+    assert f"{sparse_cur.name}: wrote {source}" in capsys.readouterr().err
+    assert source.stat().st_size < (results / short.name / runs.PORTABLE).stat().st_size
+    got, meta = runs.load_params(source, np.ones(8, np.float32))  # the fake's parameters: 8 "seeds" of a scalar
+    assert np.array_equal(got, np.zeros(8)) and meta["update"] == short.cfg.learner.num_updates
+    assert campaign.carry_paths(entries, results) == [mine, source] and capsys.readouterr().err == ""
     # A curriculum run with a checkpoint of its own continues from it, not from its source.
     _fake_run(results / sparse_cur.name, 1)
     assert campaign.carry_paths(entries, results) == [mine, results / sparse_cur.name / runs.PORTABLE]
@@ -293,10 +308,12 @@ def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):
     assert campaign.carry_paths(entries, results, limit_bytes=mine.stat().st_size - 1) == []
     # A needed checkpoint that is not here is named on stderr, not listed.
     source.unlink()
+    (results / short.name / runs.PORTABLE).unlink()
     mine.unlink()
     assert campaign.carry_paths(entries, results) == []
     err = capsys.readouterr().err
-    assert f"{dense.name}: {mine} is not on this machine" in err and f"{sparse_cur.name}: {source} (its start)" in err
+    start = results / short.name / runs.PORTABLE
+    assert f"{dense.name}: {mine} is not on this machine" in err and f"{sparse_cur.name}: {start} (its start)" in err
     main = _cli()
     manifest = tmp_path / "m.json"
     manifest.write_text(json.dumps(CURRICULUM))
@@ -337,6 +354,7 @@ def test_unpack_writes_progress_json_and_never_rolls_back(tmp_path):
     assert campaign.unpack(newer, results) == [name]
     assert runs.read_json(results / name / campaign.PROGRESS) == new == campaign.progress(results / name)
     assert _updates(results, name) == [5]
+    assert not (results / name / runs.PARAMS).exists()  # unfinished (no eval.json): it continues, whole
     assert not list(results.rglob("*.tmp"))
 
 

@@ -276,7 +276,7 @@ def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_pa
     with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
         driver.warm_start(wider, wide, driver.init_seeds(wide.init)(jax.random.split(jax.random.PRNGKey(1), 2)))
     empty = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=tmp_path))
-    with pytest.raises(FileNotFoundError, match="expected a run folder holding portable.npz"):
+    with pytest.raises(FileNotFoundError, match="expected a run folder holding portable.npz or params.npz"):
         driver.warm_start(empty, learner, fresh)
 
 
@@ -291,6 +291,17 @@ def test_init_from_a_file_of_parameters_only_checks_their_shapes(smoke_run, tmp_
     cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=cut))
     fresh = driver.init_seeds(learner.init)(jax.random.split(jax.random.PRNGKey(1), 1))
     state, _ = driver.warm_start(cfg, learner, fresh)
+    for got, want in zip(jax.tree.leaves(state.params), jax.tree.leaves(src.params), strict=True):
+        np.testing.assert_array_equal(got, want)
+    # A run folder holding its parameters alone (a finished campaign run's params.npz, its checkpoint left
+    # behind): read from there, its config.json beside it checked.
+    folder = tmp_path / "finished"
+    folder.mkdir()
+    runs.save_params_only(source / runs.PORTABLE, folder / runs.PARAMS)
+    (folder / "config.json").write_bytes((source / "config.json").read_bytes())
+    from_folder = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, init_from=folder))
+    state, said = driver.warm_start(from_folder, learner, fresh)
+    assert f"initialised from the parameters of {folder / runs.PARAMS}" in said
     for got, want in zip(jax.tree.leaves(state.params), jax.tree.leaves(src.params), strict=True):
         np.testing.assert_array_equal(got, want)
     wider = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=2 * cfg.network.hidden))

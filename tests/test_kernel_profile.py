@@ -70,6 +70,32 @@ def test_where_drops_the_update_loops_and_keeps_the_backward_mark():
     assert kernel_profile.where("update/while/body/closed_call/vmap(SwarmGNN)/f_mp/dot") == "SwarmGNN/f_mp/dot"
 
 
+def test_blocks_roll_every_group_up_by_the_part_of_the_network():
+    """The roll-up names the normaliser's MLPs apart, takes the network's first module otherwise, keeps the
+    backward mark, and adds up to the total, groups beyond ``top`` included."""
+    norm = "SwarmGNN/entity_attention/entity_attention._normalise/normaliser/normaliser.scores"
+    assert kernel_profile.block(f"bwd: {norm}/psi/pallas_call") == "normaliser: psi (backward)"
+    assert kernel_profile.block(f"{norm}/phi1/pallas_call") == "normaliser: phi"
+    assert kernel_profile.block("SwarmGNN/message_attention/relation_0/relation_0._normalise/normaliser/and") == (
+        "normaliser: rest"
+    )
+    assert kernel_profile.block("bwd: SwarmGNN/entity_encoder/Dense_1/dot_general") == "entity_encoder (backward)"
+    assert kernel_profile.block("SwarmGNN/concatenate") == "SwarmGNN (its own operations)"
+    assert kernel_profile.block("[kernel] loop_fusion.3") == "outside the network"
+    instrs = [
+        {"name": "a", "op_name": f"update/while/body/vmap(SwarmGNN)/entity_attention/{norm.split('/', 2)[2]}/psi/x",
+         "opcode": "custom-call", "shape": "f32[8]"},
+        {"name": "b", "op_name": "update/while/body/vmap(SwarmGNN)/entity_encoder/Dense_0/dot_general",
+         "opcode": "fusion", "shape": "f32[8]"},
+    ]  # fmt: skip
+    times = {"a": {"us": 3000.0, "count": 1}, "b": {"us": 1000.0, "count": 2}, "c": {"us": 500.0, "count": 1}}
+    report = kernel_profile.grouped(times, instrs, top=1)
+    assert len(report["top"]) == 1
+    got = {r["block"]: r["ms"] for r in report["blocks"]}
+    assert got == {"normaliser: psi": 3.0, "entity_encoder": 1.0, "outside the network": 0.5}
+    assert abs(sum(r["share"] for r in report["blocks"]) - 1) < 1e-9
+
+
 def test_trace_events_reads_the_newest_perfetto_file(tmp_path):
     d = tmp_path / "plugins" / "profile" / "run"
     d.mkdir(parents=True)

@@ -10,7 +10,8 @@ python train/campaign.py --report --versus 64         # and each soccer run agai
 A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
 wall clock and writes its bundles (at most 16 MiB each) into --bundle-out; --unpack puts them into results/,
 from where the next --budget call continues. Commit results/ but for the checkpoints (results/*/portable.npz,
-git-ignored: about 3 MB a seed), which stay on the machine that unpacks; each run's progress.json keeps its
+git-ignored: about 3 MB a seed) and a finished run's parameters alone (results/*/params.npz, git-ignored, what a
+curriculum run starts from), which stay on the machine that unpacks; each run's progress.json keeps its
 counters. The GPU call sees only the checkpoints it carries: --carry prints them, one path a line (in the order
 the call takes the runs, at most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels),
 and the GPU call names them in its carry list. A run whose checkpoint did not travel is skipped, not restarted.

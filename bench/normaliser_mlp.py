@@ -6,26 +6,37 @@ forward and of a jitted value-and-gradient (a cotangent of ones through ``jax.vj
 would take if the call moved only its inputs and outputs once (``min MB``: x, the output and, for the
 gradient, g and g_x). Rows:
 
+- ``pallas b<block> w<warps>``: ``mlp_pallas.relu_mlp_pallas`` at each block size and warp count asked for;
+- ``pallas-dot b<block> w<warps> n<blocks>``: the same forward, the backward with ``weight_grads="dot"`` (the
+  weight gradients as float32 ``tl.dot``s, one program looping over a group of at most ``n`` blocks, one of
+  ``--dot-blocks``; the network's groups are one env each, 29 blocks at coverage-30, where this unbatched call
+  splits its elements into groups of ``n`` blocks);
+- ``pallas-acc b<block> w<warps> a<acc_block>``: the same forward, the backward with ``weight_grads="acc"``
+  (the weight gradients summed elementwise into accumulators of ``acc_block`` elements, one of
+  ``--acc-blocks``, over a group and reduced once);
 - ``xla``: ``attention._relu_mlp``, autodiff's backward (stores the hidden layer);
-- ``xla-remat``: ``attention.relu_mlp``, the hand-written recomputing backward (``SwarmGNN(remat=True)``);
-- ``pallas b<block> w<warps>``: ``mlp_pallas.relu_mlp_pallas`` at each block size and warp count asked for.
+- ``xla-remat``: ``attention.relu_mlp``, the hand-written recomputing backward (``SwarmGNN(remat=True)``).
 
 ``--mlps scores`` times the whole normaliser's ``AdaptiveSparsemax.scores`` instead (x: the logits ``[samples,
 heads, n, n]`` and a mask, 70% allowed; the gradient in x and every parameter; ``min MB`` counts x, the output
-and their cotangents, not the 1-byte mask): ``xla``, ``xla-remat`` and ``pallas`` (the three MLP kernels of
-``normaliser_kernel="pallas"``) against ``fused r<rows> w<warps>`` (``normaliser_pallas.adaptive_scores_pallas``,
-one kernel per pass, at each tile height in ``--fused-rows`` and warp count).
+and their cotangents, not the 1-byte mask): ``pallas``, ``pallas-acc`` and ``pallas-dot`` (the three MLP
+kernels of ``normaliser_kernel="pallas"``, "pallas-acc" and "pallas-dot"), ``fused r<rows> w<warps>``
+(``normaliser_pallas.adaptive_scores_pallas``, one kernel per pass, at each tile height in ``--fused-rows`` and
+warp count), ``xla`` and ``xla-remat``. The kernels' rows come first in either mode: on a GPU XLA's autotuning of
+the XLA forms' reductions can take minutes (docs/BENCHMARKS.md, 2026-12-20), and a call cut at its limit should
+still have the kernels' rows.
 
 Speed is the GPU's question; on a CPU the Pallas rows run in interpret mode (``--interpret``, slow; off by
 default there). Prints a table, writes JSON. Example (one GPU):
 
-    python bench/normaliser_mlp.py --samples 4096 --blocks 64 128 256 512 --warps 2 4 8
+    python bench/normaliser_mlp.py --samples 4096 --blocks 64 128 256 512 --warps 2 4 8 --dot-blocks 8 29 32
     python bench/normaliser_mlp.py --samples 4096 --mlps scores --fused-rows 4 8 16 --warps 1 2 4 8
 """
 
 from __future__ import annotations
 
 import argparse
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -69,16 +80,19 @@ def mlp_impls(args, mlp_name: str, on_cpu: bool, rng) -> tuple[jax.Array, list]:
     shape = (args.samples, args.heads, args.n_agents, args.n_agents, d)
     x = jnp.asarray(rng.standard_normal(shape), jnp.float32)
     w = tuple(jnp.asarray(rng.standard_normal(s), jnp.float32) for s in ((d, k), (k,), (k,)))
-    impls = [("xla", _relu_mlp), ("xla-remat", relu_mlp)]
+    impls = []
     if not on_cpu or args.interpret:
-        for block in args.blocks:
+        for block in args.blocks:  # per block and warp count: the three backwards side by side
             for warps in args.warps:
-                impls.append(
-                    (
-                        f"pallas b{block} w{warps}",
-                        lambda x, *w, b=block, nw=warps: relu_mlp_pallas(x, *w, block=b, num_warps=nw),
-                    )
-                )
+                kw = {"block": block, "num_warps": warps}
+                impls.append((f"pallas b{block} w{warps}", partial(relu_mlp_pallas, **kw)))
+                for a in args.acc_blocks:
+                    acc = partial(relu_mlp_pallas, **kw, weight_grads="acc", acc_block=a)
+                    impls.append((f"pallas-acc b{block} w{warps} a{a}", acc))
+                for n in args.dot_blocks:
+                    dot = partial(relu_mlp_pallas, **kw, weight_grads="dot", blocks=n)
+                    impls.append((f"pallas-dot b{block} w{warps} n{n}", dot))
+    impls += [("xla", _relu_mlp), ("xla-remat", relu_mlp)]  # last: see the module's docstring
     return x, [(name, fn, w) for name, fn in impls]
 
 
@@ -107,7 +121,7 @@ def scores_impls(args, rng) -> tuple[jax.Array, list]:
 
     impls = []
     if jax.default_backend() != "cpu" or args.interpret:
-        impls.append(("pallas", module("pallas")))
+        impls += [(k, module(k)) for k in ("pallas", "pallas-acc", "pallas-dot")]
         for rows in args.fused_rows:
             impls += [(f"fused r{rows} w{warps}", fused(rows, warps)) for warps in args.warps]
     # The XLA forms last: on a GPU XLA's autotuning of their reductions can take minutes (docs/BENCHMARKS.md,
@@ -125,6 +139,12 @@ def main() -> None:
     p.add_argument("--blocks", nargs="+", type=int, default=[64, 128, 256, 512])
     p.add_argument("--fused-rows", nargs="+", type=int, default=[4, 8, 16], help="rows per tile (--mlps scores)")
     p.add_argument("--warps", nargs="+", type=int, default=[2, 4, 8])
+    p.add_argument(
+        "--dot-blocks", nargs="+", type=int, default=[32], help="pallas-dot: most blocks a backward program loops over"
+    )
+    p.add_argument(
+        "--acc-blocks", nargs="+", type=int, default=[32], help="pallas-acc: elements per step of the backward's loop"
+    )
     p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--interpret", action="store_true", help="run the Pallas rows in interpret mode (a CPU)")
     p.add_argument("--out", type=Path, default=Path("bench/results/normaliser_mlp.json"))
@@ -132,7 +152,7 @@ def main() -> None:
     on_cpu = jax.default_backend() == "cpu"
     table = Rows(args)
     rng = np.random.default_rng(0)
-    head = f"{'mlp':6s} {'impl':18s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
+    head = f"{'mlp':6s} {'impl':24s} {'elements':>10s} {'fwd ms':>8s} {'grad ms':>8s}"
     print(f"{head} {'fwd TB/s':>8s} {'grad TB/s':>9s}")
     for mlp_name in args.mlps:
         if mlp_name == "scores":
@@ -142,7 +162,7 @@ def main() -> None:
         for name, fn, w in impls:
             table.add(
                 {"mlp": mlp_name, "impl": name},
-                f"{mlp_name:6s} {name:18s}",
+                f"{mlp_name:6s} {name:24s}",
                 lambda r: (
                     f"{r['elements']:10d} {r['forward_ms']:8.2f} {r['grad_ms']:8.2f} "
                     f"{r['forward_min_tb_s']:8.2f} {r['grad_min_tb_s']:9.2f}"

@@ -21,7 +21,10 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           remat, a second forward per rollout step for the final observations);
   fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
           the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``: the default on
-          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-bf16``: both; ``fast-fused``:
+          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-dot``: those kernels with the
+          backward's weight gradients as float32 ``tl.dot``s accumulated per env (``normaliser_kernel=
+          "pallas-dot"``); ``fast-pallas-acc``: summed elementwise per env and reduced once (``normaliser_kernel=
+          "pallas-acc"``); ``fast-pallas-bf16``: ``fast-pallas`` and bfloat16; ``fast-fused``:
           the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
           (``entity_kernel="pallas"``); ``fast-pallas-entity``: with the Pallas normaliser as well;
@@ -63,6 +66,8 @@ SETTINGS: dict[str, dict] = {
     "+one-forward": {**_MAIN, "final_value_fraction": 0.125},
     "fast-noremat": {**_FAST, "remat": False},
     "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
+    "fast-pallas-dot": {**_FAST, "normaliser_kernel": "pallas-dot"},
+    "fast-pallas-acc": {**_FAST, "normaliser_kernel": "pallas-acc"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
     "fast-fused": {**_FAST, "normaliser_kernel": "fused"},
     "fast-entity": {**_FAST, "entity_kernel": "pallas"},

@@ -157,7 +157,7 @@ def test_tiles_and_blocks_change_nothing_but_the_rounding() -> None:
 
 
 def test_fused_kernel_refuses_what_it_cannot_serve() -> None:
-    """Shapes that do not fit, an unknown pool, tunables that are not powers of two; ``ScalarMLP`` keeps its two
+    """Shapes that do not fit, an unknown pool, tunables that are not powers of two; ``ScalarMLP`` keeps its three
     kernels; the config offers "fused" without making it the default."""
     x = jnp.zeros((3, 4))
     phi1, phi2, psi = _weights(10)
@@ -174,12 +174,13 @@ def test_fused_kernel_refuses_what_it_cannot_serve() -> None:
         adaptive_scores_pallas(x, None, phi1, phi2, psi, one, rows=3)
     with pytest.raises(ValueError, match="blocks must be a power of two, got 6"):
         adaptive_scores_pallas(x, None, phi1, phi2, psi, one, blocks=6)
-    with pytest.raises(ValueError, match="ScalarMLP.kernel must be 'xla' or 'pallas', got 'fused'"):
+    with pytest.raises(ValueError, match="ScalarMLP.kernel must be one of 'xla', 'pallas', .*, got 'fused'"):
         ScalarMLP(4, kernel="fused").init(jax.random.key(0), jnp.zeros((3, 1)))
     from swarm_mjx.learners.ppo import GNNConfig
     from swarm_mjx.nn import make_network
 
-    with pytest.raises(ValueError, match="unknown normaliser_kernel 'triton'; valid: xla, pallas, fused"):
+    valid = "xla, pallas, pallas-dot, pallas-acc, fused"
+    with pytest.raises(ValueError, match=f"unknown normaliser_kernel 'triton'; valid: {valid}"):
         make_network("sparse", normaliser_kernel="triton")
     with pytest.raises(ValueError, match="unknown entity_kernel 'fused'; valid: xla, pallas"):
         make_network("sparse", entity_kernel="fused")

@@ -40,9 +40,13 @@ class GNNConfig:
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
     communication graph, which is where the paper puts its sparse attention)."""
 
-    normaliser_kernel: Literal["auto", "xla", "pallas", "fused"] = "auto"
+    normaliser_kernel: Literal["auto", "xla", "pallas", "pallas-dot", "pallas-acc", "fused"] = "auto"
     """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops), "pallas" (one fused Pallas kernel per MLP
-    and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU) or "fused" (the
+    and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU), "pallas-dot"
+    (the same, the backward's weight gradients as float32 ``tl.dot``s accumulated over each env's elements by one
+    program, ``mlp_pallas``'s ``weight_grads="dot"``; not yet compiled or timed on a GPU), "pallas-acc" (the same
+    program, the weight gradients summed elementwise and reduced once, ``weight_grads="acc"``; not yet compiled or
+    timed on a GPU) or "fused" (the
     whole normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``; not yet compiled
     or timed on a GPU). The same network and values; a matter of speed. "auto": "pallas" where JAX runs on one
     GPU (on an H200, coverage-30 sparse: 20.9k env steps/s, compiled in 40 s, where the XLA form spent minutes in

@@ -43,9 +43,14 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
-KERNELS: tuple[str, ...] = ("xla", "pallas", "fused")
+KERNELS: tuple[str, ...] = ("xla", "pallas", "pallas-dot", "pallas-acc", "fused")
 """How the adaptive normaliser runs: its MLPs in jnp ("xla"), each MLP a Pallas kernel ("pallas",
-``mlp_pallas``), or the whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused", ``normaliser_pallas``)."""
+``mlp_pallas``; "pallas-dot": the same kernels with the backward's weight gradients as ``tl.dot``s accumulated
+per group, ``weight_grads="dot"``; "pallas-acc": summed elementwise over a group and reduced once,
+``weight_grads="acc"``), or the whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused",
+``normaliser_pallas``)."""
+_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc"}
+"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``weight_grads``."""
 SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
 
@@ -154,8 +159,11 @@ class ScalarMLP(nn.Module):
     """Recompute the hidden layer in the backward pass instead of storing it (``relu_mlp``)."""
     kernel: str = "xla"
     """"xla": the jnp form above (``remat`` picks its backward); "pallas": ``mlp_pallas.relu_mlp_pallas``, one
-    fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU). Same values.
-    ("fused" is ``AdaptiveSparsemax``'s, which then reads ``weights`` instead of calling the MLP.)"""
+    fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU); "pallas-dot": the
+    same with ``weight_grads="dot"`` (the backward's weight gradients as float32 ``tl.dot``s, one program per
+    group of elements); "pallas-acc": with ``weight_grads="acc"`` (summed elementwise over a group, reduced
+    once). Same values. ("fused" is ``AdaptiveSparsemax``'s, which then reads ``weights`` instead
+    of calling the MLP.)"""
 
     @nn.compact
     def weights(self, d: int) -> MLPWeights:
@@ -184,14 +192,15 @@ class ScalarMLP(nn.Module):
         # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
         # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
         # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
-        if self.kernel == "pallas":
+        if self.kernel in _WEIGHT_GRADS:
             from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
 
-            mlp = relu_mlp_pallas
+            mlp = functools.partial(relu_mlp_pallas, weight_grads=_WEIGHT_GRADS[self.kernel])
         elif self.kernel == "xla":
             mlp = relu_mlp if self.remat else _relu_mlp
         else:
-            raise ValueError(f"ScalarMLP.kernel must be 'xla' or 'pallas', got {self.kernel!r}")
+            valid = ", ".join(repr(k) for k in ("xla", *_WEIGHT_GRADS))
+            raise ValueError(f"ScalarMLP.kernel must be one of {valid}, got {self.kernel!r}")
         out = mlp(x, w.w1, w.b1, w.w2) + w.b2
         if w.skip is not None:
             out = out + sum(x[..., i] * w.skip[i] for i in range(d))
@@ -232,9 +241,9 @@ class AdaptiveSparsemax(nn.Module):
     """"paper" or "sparsemax": start as plain sparsemax (a variant; see above). Needs ``strict``.
     (Not named ``init``: that is flax's ``Module.init``.)"""
     kernel: str = "xla"
-    """How the MLPs run: "xla" or "pallas" (``ScalarMLP.kernel``), or "fused": the whole of ``scores`` one Pallas
-    kernel per pass (``normaliser_pallas``; its backward always recomputes, whatever ``remat``), over the MLPs' own
-    parameters. Same parameters and values."""
+    """How the MLPs run: "xla", "pallas" or "pallas-dot" (``ScalarMLP.kernel``), or "fused": the whole of ``scores``
+    one Pallas kernel per pass (``normaliser_pallas``; its backward always recomputes, whatever ``remat``), over the
+    MLPs' own parameters. Same parameters and values."""
 
     def setup(self) -> None:
         check_pool(self.pool)

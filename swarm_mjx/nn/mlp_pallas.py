@@ -8,8 +8,27 @@ before three thin dots. Here both passes are one kernel each, a block of element
 hidden layer in registers:
 
 - forward: ``out[e] = sum_k w2_k relu(b1_k + sum_i x[e, i] w1[i, k])``;
-- backward (recomputing the hidden layer): ``g_x[e, i]`` per element, and per program the partial sums of
-  ``g_w1``, ``g_b1`` and ``g_w2`` over its block, added up in XLA afterwards (a few hundred floats per program).
+- backward (recomputing the hidden layer), in one of two forms (``weight_grads``):
+
+  - "sum" (the default): ``g_x[e, i]`` per element, and per program the partial sums of ``g_w1``, ``g_b1`` and
+    ``g_w2`` over its block, added up in XLA afterwards (a few hundred floats per program). Those sums run along
+    the element axis of the ``[BLOCK, K]`` tile: reductions across a program's threads in Triton, four per block.
+  - "acc": the same one program per group as "dot", but each weight gradient summed elementwise into a
+    ``[BLOCK, K]`` accumulator carried over the group's blocks (a thread adds its own entries: no exchange
+    between threads, no wasted products) and reduced along the element axis once per group, not once per block:
+    ``d + 2`` accumulators in registers, so a smaller ``block`` (32, 64) keeps them from spilling.
+  - "dot": ``g_x`` as before (a reduction along the hidden axis, as the forward's), and the weight gradients as
+    matrix products, which Triton lowers to ``tl.dot``: with ``L [16, BLOCK]`` whose rows are ``x_0 .. x_{d-1}``,
+    ones and zeros, ``L @ g_pre`` gives ``g_w1`` (rows ``0 .. d-1``) and ``g_b1`` (row ``d``); with ``M [16,
+    BLOCK]`` holding ``g`` in row ``d + 1``, ``M @ relu(pre)`` gives ``g_w2`` there (``L`` and ``M`` are built in
+    the kernel from ``iota`` and ``where``: stacked in XLA they would multiply the bytes read). The two products
+    share one ``[16, K]`` accumulator (their nonzero rows are disjoint, so the sum is exact), carried in registers
+    while one program loops over every block of its group (``fori_loop``); each group writes one ``[16, K]``
+    result, not one per block: about 16 MB per call of ``psi`` at coverage-30 and 4096 samples where "sum" writes
+    120 MB of partials. The dots run at ``Precision.HIGHEST`` (IEEE float32 in Triton, not TF32), so the
+    gradients are float32 sums like "sum"'s, equal up to rounding. A group longer than ``blocks`` blocks (a large
+    unbatched call) is split into groups of at most that many, sharing the weights, so the grid keeps enough
+    programs; 29 blocks (one env of coverage-30) fit the default 32 in one.
 
 Layout: elements are grouped, ``x [G, d, E]`` with one weight set per group (``w1 [G, d, K]``, ``b1``, ``w2
 [G, K]``); each group's ``E`` is padded to a multiple of ``BLOCK`` with zeros, which the backward's zero
@@ -21,10 +40,15 @@ weight gradients come out per batch member, as ``vmap`` of the backward must giv
 Triton constraints respected (so that ``interpret=False`` can compile on a GPU): power-of-two block shapes
 (``BLOCK``, ``d`` in {1, 2}, ``K`` padded to a power of two with zero weights, which add nothing), inputs
 padded in XLA beforehand, only elementwise arithmetic, ``where`` and ``sum`` reductions along either axis of a
-``[BLOCK, K]`` tile. Verified on the CPU: the values in interpret mode against the XLA version (tests/test_nn.py)
-and that the compiled path lowers through Pallas's Triton backend. On one H200 (2026-12-20) it compiled and
+``[BLOCK, K]`` tile; for "dot" also ``tl.dot`` on ``[16, BLOCK] x [BLOCK, K]`` (every dimension a power of two
+and at least 16: ``K`` is padded to 16 at least, ``block`` must be 16 or more), ``iota``, a ``fori_loop`` and
+loads and stores of a group's blocks at dynamic offsets (a group's own block shape ``[d, E]`` need not be a
+power of two: only what is loaded or stored must be). Verified on the CPU: the values in interpret mode against
+the XLA version (tests/test_nn.py, tests/test_mlp_pallas.py) and that the compiled path lowers through Pallas's
+Triton backend. On one H200 (2026-12-20) it compiled and
 trained coverage-30 sparse at 4096 envs (docs/BENCHMARKS.md); ``bench/normaliser_mlp.py`` times it alone against
-the XLA forms, over ``block`` and ``num_warps``, for the GPU to choose the defaults.
+the XLA forms, over ``block`` and ``num_warps``, for the GPU to choose the defaults. The "dot" backward is
+verified on the CPU only (interpret mode and the lowering to Triton IR), not yet compiled or timed on a GPU.
 """
 
 from __future__ import annotations
@@ -37,10 +61,16 @@ from jax.experimental import pallas as pl
 
 from swarm_mjx.pallas_grid import fold_batch_into_grid, pow2, triton_options
 
-__all__ = ["BLOCK", "relu_mlp_pallas"]
+__all__ = ["ACC_BLOCK", "BLOCK", "BLOCKS", "WEIGHT_GRADS", "relu_mlp_pallas"]
 
 BLOCK = 128  # elements per program (coverage-30's 3600 per env and head set pad to 3712: 3% waste)
 NUM_WARPS = 4  # Triton warps per program; to be tuned on a GPU
+ACC_BLOCK = 32  # "acc": elements per step of the backward's loop (4 accumulators [32, 64] for psi: 64 KB a program)
+BLOCKS = 32  # "dot": most blocks one backward program loops over (coverage-30's 29 per env: one program per env)
+WEIGHT_GRADS: tuple[str, ...] = ("sum", "dot", "acc")
+"""How the backward sums the weight gradients: element-axis reductions per block ("sum"), ``tl.dot``s ("dot") or
+elementwise accumulators reduced once per group ("acc")."""
+_ROWS = 16  # rows of the dots' left operands: Triton's dot needs every dimension >= 16
 
 
 def _pre(x_ref, w1_ref, b1_ref):
@@ -66,6 +96,59 @@ def _bwd_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw1_ref, gb1_ref, 
         gw1_ref[i, :] = jnp.sum(xi[:, None] * g_pre, axis=0)
     gb1_ref[...] = jnp.sum(g_pre, axis=0)
     gw2_ref[...] = jnp.sum(g[:, None] * jnp.maximum(pre, 0.0), axis=0)
+
+
+def _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block: int):
+    """Block ``j`` of a group in the looped backwards: its ``g_x`` written, and (inputs ``[block]`` per column,
+    cotangent ``[block]``, pre-activations and their cotangent ``[block, K]``) returned for the weight gradients."""
+    d = w1_ref.shape[0]
+    w1 = [w1_ref[i, :][None, :] for i in range(d)]
+    cols = pl.ds(pl.multiple_of(j * block, block), block)
+    xs = [x_ref[i, cols] for i in range(d)]
+    g = g_ref[cols]
+    pre = b1_ref[...][None, :]
+    for xi, w in zip(xs, w1, strict=True):
+        pre = pre + xi[:, None] * w
+    g_pre = jnp.where(pre > 0, g[:, None] * w2_ref[...][None, :], 0.0)  # [block, K]
+    for i, w in enumerate(w1):
+        gx_ref[i, cols] = jnp.sum(g_pre * w, axis=1)
+    return xs, g, pre, g_pre
+
+
+def _bwd_dot_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int):
+    """One group: ``g_x`` of each of its blocks, and ``gw [16, K]`` = ``g_w1`` (rows ``0 .. d-1``), ``g_b1`` (row
+    ``d``) and ``g_w2`` (row ``d + 1``) summed over all its blocks by two ``tl.dot``s a block."""
+    d, k = w1_ref.shape
+    rows = jax.lax.broadcasted_iota(jnp.int32, (_ROWS, block), 0)
+    dot = partial(jnp.dot, precision=jax.lax.Precision.HIGHEST, preferred_element_type=jnp.float32)
+
+    def step(j, acc):
+        xs, g, pre, g_pre = _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block)
+        lhs = jnp.where(rows == d, 1.0, 0.0)  # [16, block]: x_0 .. x_{d-1}, ones, zeros
+        for i, xi in enumerate(xs):
+            lhs = jnp.where(rows == i, xi[None, :], lhs)
+        lhs_g = jnp.where(rows == d + 1, g[None, :], 0.0)
+        return acc + dot(lhs, g_pre) + dot(lhs_g, jnp.maximum(pre, 0.0))
+
+    gw_ref[...] = jax.lax.fori_loop(0, x_ref.shape[-1] // block, step, jnp.zeros((_ROWS, k), jnp.float32))
+
+
+def _bwd_acc_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int):
+    """One group, as ``_bwd_dot_kernel`` but the weight gradients summed elementwise: ``d + 2`` accumulators
+    ``[block, K]`` carried over the group's blocks (each thread adds its own entries, no exchange between
+    threads), reduced along the element axis once at the end into ``gw``'s rows ``0 .. d+1`` (the rest left
+    unwritten: the caller reads those rows only)."""
+    d, k = w1_ref.shape
+
+    def step(j, acc):
+        xs, g, pre, g_pre = _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block)
+        grads = [xi[:, None] * g_pre for xi in xs] + [g_pre, g[:, None] * jnp.maximum(pre, 0.0)]
+        return tuple(a + b for a, b in zip(acc, grads, strict=True))
+
+    zero = tuple(jnp.zeros((block, k), jnp.float32) for _ in range(d + 2))
+    acc = jax.lax.fori_loop(0, x_ref.shape[-1] // block, step, zero)
+    for i, a in enumerate(acc):
+        gw_ref[i, :] = jnp.sum(a, axis=0)
 
 
 @cache
@@ -133,27 +216,73 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
     return fwd, bwd
 
 
-def _pack(x, w1, b1, w2, block: int):
-    """Flat, padded kernel operands (one group) from ``relu_mlp``'s ``x [..., d]``, ``w1 [d, K]``, ``b1 [K]``,
-    ``w2 [K]``; and the element count."""
+@cache
+def _dot_call(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS, form: str = "dot"):
+    """The "dot" (or "acc") backward ``(x [G, d, E], g [G, E], w1 [G, d, K], b1 [G, K], w2 [G, K]) -> (g_x
+    [G, d, E], gw [G, 16, K])``, ``E`` a multiple of ``block``, one program per group looping over its ``E /
+    block`` blocks; ``gw``'s rows: ``g_w1`` (``0 .. d-1``), ``g_b1`` (``d``), ``g_w2`` (``d + 1``), then zeros
+    ("dot") or unwritten ("acc")."""
+    extra = triton_options(interpret, num_warps)
+    kernel = _bwd_dot_kernel if form == "dot" else _bwd_acc_kernel
+
+    @jax.custom_batching.custom_vmap
+    def bwd(x, g, w1, b1, w2):
+        groups, d, e = x.shape
+        k = w1.shape[-1]
+        group = [
+            pl.BlockSpec((None, d, e), lambda p: (p, 0, 0)),
+            pl.BlockSpec((None, e), lambda p: (p, 0)),
+            pl.BlockSpec((None, d, k), lambda p: (p, 0, 0)),
+            pl.BlockSpec((None, k), lambda p: (p, 0)),
+            pl.BlockSpec((None, k), lambda p: (p, 0)),
+        ]
+        return pl.pallas_call(
+            partial(kernel, block=block),
+            out_shape=(
+                jax.ShapeDtypeStruct((groups, d, e), jnp.float32),
+                jax.ShapeDtypeStruct((groups, _ROWS, k), jnp.float32),
+            ),
+            grid=(groups,),
+            in_specs=group,
+            out_specs=[group[0], pl.BlockSpec((None, _ROWS, k), lambda p: (p, 0, 0))],
+            interpret=interpret,
+            **extra,
+        )(x, g, w1, b1, w2)
+
+    bwd.def_vmap(fold_batch_into_grid(bwd, 2))
+    return bwd
+
+
+def _ceil_div(a: int, b: int) -> int:
+    return -(-a // b)
+
+
+def _pack(x, w1, b1, w2, block: int, hidden: int | None = None, blocks: int | None = None):
+    """Flat, padded kernel operands from ``relu_mlp``'s ``x [..., d]``, ``w1 [d, K]``, ``b1 [K]``, ``w2 [K]``:
+    ``x [G, d, E]`` and the weights ``[G, ...]`` (``hidden`` units, default ``K`` padded to a power of two),
+    one group unless ``blocks`` caps a group's length at that many blocks (the elements then split over the
+    fewest groups that fit, the weights shared); and the element count."""
     d, k = w1.shape
-    kp = pow2(k)
+    kp = pow2(k) if hidden is None else hidden
     flat = jnp.asarray(x, jnp.float32).reshape(-1, d).T  # [d, E]
     e = flat.shape[1]
-    ep = max(block, -(-e // block) * block)
-    xs = jnp.pad(flat, ((0, 0), (0, ep - e)))[None]
+    groups = 1 if blocks is None else max(1, _ceil_div(e, blocks * block))
+    ep = max(1, _ceil_div(_ceil_div(e, groups), block)) * block  # per group
+    xs = jnp.pad(flat, ((0, 0), (0, groups * ep - e)))
+    xs = xs[None] if groups == 1 else xs.reshape(d, groups, ep).transpose(1, 0, 2)
     pad_k = (0, kp - k)
     w = (
-        jnp.pad(jnp.asarray(w1, jnp.float32), ((0, 0), pad_k))[None],
-        jnp.pad(jnp.asarray(b1, jnp.float32), pad_k)[None],
-        jnp.pad(jnp.asarray(w2, jnp.float32), pad_k)[None],
+        jnp.pad(jnp.asarray(w1, jnp.float32), ((0, 0), pad_k)),
+        jnp.pad(jnp.asarray(b1, jnp.float32), pad_k),
+        jnp.pad(jnp.asarray(w2, jnp.float32), pad_k),
     )
-    return xs, w, e
+    return xs, tuple(jnp.broadcast_to(a, (groups, *a.shape)) for a in w), e
 
 
 def _forward(x, w1, b1, w2, opts):
-    xs, w, e = _pack(x, w1, b1, w2, opts[1])
-    (out,) = _calls(*opts)[0](xs, *w)
+    interpret, block, num_warps = opts[:3]
+    xs, w, e = _pack(x, w1, b1, w2, block)
+    (out,) = _calls(interpret, block, num_warps)[0](xs, *w)
     return out[0, :e].reshape(x.shape[:-1]).astype(jnp.result_type(x, w1))
 
 
@@ -167,11 +296,14 @@ def _relu_mlp_fwd(x, w1, b1, w2, opts):
 
 
 def _relu_mlp_bwd(opts, res, g):
+    interpret, block, num_warps, weight_grads = opts[:4]
+    if weight_grads in ("dot", "acc"):
+        return _relu_mlp_bwd_dot(opts, res, g)
     x, w1, b1, w2 = res
-    d, k = w1.shape
-    xs, w, e = _pack(x, w1, b1, w2, opts[1])
+    k = w1.shape[1]
+    xs, w, e = _pack(x, w1, b1, w2, block)
     gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(1, -1), ((0, 0), (0, xs.shape[-1] - e)))
-    g_x, g_w1, g_b1, g_w2 = _calls(*opts)[1](xs, gs, *w)
+    g_x, g_w1, g_b1, g_w2 = _calls(interpret, block, num_warps)[1](xs, gs, *w)
     g_x = g_x[0, :, :e].T.reshape(x.shape).astype(x.dtype)
     return (
         g_x,
@@ -179,6 +311,22 @@ def _relu_mlp_bwd(opts, res, g):
         g_b1[0].sum(0)[:k].astype(b1.dtype),
         g_w2[0].sum(0)[:k].astype(w2.dtype),
     )
+
+
+def _relu_mlp_bwd_dot(opts, res, g):
+    x, w1, b1, w2 = res
+    d, k = w1.shape
+    interpret, block, num_warps, form, blocks, acc_block = opts
+    if form == "acc":  # its loop steps over acc_block elements; a group spans as many elements as "dot"'s
+        blocks, block = max(1, blocks * block // acc_block), acc_block
+    xs, w, e = _pack(x, w1, b1, w2, block, hidden=max(_ROWS, pow2(k)), blocks=blocks)
+    groups, _, ep = xs.shape
+    gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(-1), (0, groups * ep - e)).reshape(groups, ep)
+    g_x, gw = _dot_call(interpret, block, num_warps, form)(xs, gs, *w)
+    gw = gw[:, : d + 2]  # "acc" leaves the rows past d + 1 unwritten
+    g_x = g_x.transpose(1, 0, 2).reshape(d, -1)[:, :e].T.reshape(x.shape).astype(x.dtype)
+    gw = gw.sum(0)  # over the groups: [16, K]
+    return g_x, gw[:d, :k].astype(w1.dtype), gw[d, :k].astype(b1.dtype), gw[d + 1, :k].astype(w2.dtype)
 
 
 _relu_mlp.defvjp(_relu_mlp_fwd, _relu_mlp_bwd)
@@ -192,6 +340,9 @@ def relu_mlp_pallas(
     interpret: bool | None = None,
     block: int = BLOCK,
     num_warps: int = NUM_WARPS,
+    weight_grads: str = "sum",
+    blocks: int = BLOCKS,
+    acc_block: int = ACC_BLOCK,
 ) -> jax.Array:
     """``attention.relu_mlp`` (``[..., d] -> [...]``) as a Pallas kernel per pass; same values up to float
     rounding, computed in float32.
@@ -200,11 +351,22 @@ def relu_mlp_pallas(
       x: ``[..., d]``.
       w1: ``[d, K]``; b1: ``[K]``; w2: ``[K]``.
       interpret: Pallas interpret mode (any backend); None: on the CPU only, else compiled (Triton on a GPU).
-      block: elements per program, a power of two (``bench/normaliser_mlp.py`` times the choices on a GPU).
+      block: elements per program, a power of two (``bench/normaliser_mlp.py`` times the choices on a GPU); for
+        ``weight_grads="dot"`` 16 at least (the dots' inner dimension).
       num_warps: Triton warps per program (compiled path only).
+      weight_grads: how the backward sums the weight gradients over a block (``WEIGHT_GRADS``): "sum", reductions
+        along the element axis and per-block partials; or "dot", ``tl.dot``s at ``Precision.HIGHEST`` (IEEE
+        float32) accumulated over a group's blocks by one program; or "acc", the same program with elementwise
+        accumulators reduced once per group (the module's docstring). The same forward.
+      blocks: for "dot" and "acc", the most blocks (of ``block`` elements) one backward program loops over (a
+        positive integer).
+      acc_block: for "acc", the elements one step of the backward's loop adds (its accumulators' height), a power
+        of two: ``d + 2`` accumulators ``[acc_block, K]`` live in registers; the forward keeps ``block``.
 
     Raises:
-      ValueError: if the shapes do not fit together, or ``block`` is not a power of two.
+      ValueError: if the shapes do not fit together, ``block`` is not a power of two, ``weight_grads`` is not
+        one of ``WEIGHT_GRADS``, or (for "dot") ``block`` is under 16, or (for "dot" and "acc") ``d`` is over 14 or
+        ``blocks`` under 1.
     """
     if w1.ndim != 2 or b1.shape != (w1.shape[1],) or w2.shape != (w1.shape[1],) or x.shape[-1:] != w1.shape[:1]:
         raise ValueError(
@@ -213,6 +375,21 @@ def relu_mlp_pallas(
         )
     if block < 1 or block & (block - 1):
         raise ValueError(f"relu_mlp_pallas: block must be a power of two, got {block}")
+    if weight_grads not in WEIGHT_GRADS:
+        raise ValueError(f"relu_mlp_pallas: unknown weight_grads {weight_grads!r}; valid: {', '.join(WEIGHT_GRADS)}")
+    if weight_grads == "dot" and block < _ROWS:
+        raise ValueError(f"relu_mlp_pallas: weight_grads='dot' needs block >= {_ROWS} (Triton's dot), got {block}")
+    if weight_grads in ("dot", "acc"):
+        if w1.shape[0] > _ROWS - 2:
+            raise ValueError(
+                f"relu_mlp_pallas: weight_grads={weight_grads!r} takes d <= {_ROWS - 2} inputs (d + 2 rows of its "
+                f"[{_ROWS}, K] result), got d = {w1.shape[0]}"
+            )
+        if blocks < 1:
+            raise ValueError(f"relu_mlp_pallas: blocks must be a positive integer, got {blocks}")
+    if weight_grads == "acc" and (acc_block < 1 or acc_block & (acc_block - 1)):
+        raise ValueError(f"relu_mlp_pallas: acc_block must be a power of two, got {acc_block}")
     if interpret is None:
         interpret = jax.default_backend() == "cpu"
-    return _relu_mlp(x, w1, b1, w2, (bool(interpret), int(block), int(num_warps)))
+    opts = (bool(interpret), int(block), int(num_warps), weight_grads, int(blocks), int(acc_block))
+    return _relu_mlp(x, w1, b1, w2, opts)

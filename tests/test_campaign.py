@@ -279,6 +279,30 @@ def test_train_skips_runs_whose_checkpoint_did_not_travel(tmp_path, capsys, monk
     assert campaign.progress(results / dense.name)["update"] == 1 and not (tmp_path / "lease").exists()
 
 
+def test_train_starts_a_curriculum_run_from_its_sources_parameters_alone(tmp_path, monkeypatch):
+    """A finished source whose checkpoint stayed behind but whose ``params.npz`` travelled starts its curriculum
+    run: the run is trained (here: handed to the driver) with ``init_from`` the source's folder."""
+    short, _, sparse_cur, _ = campaign.expand(CURRICULUM)
+    results = tmp_path / "results"
+    _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)
+    runs.save_params_only(results / short.name / runs.PORTABLE, results / short.name / runs.PARAMS)
+    (results / short.name / runs.PORTABLE).unlink()  # what a GPU call sees: only the carried parameters
+    seen = []
+
+    class Handed(Exception):
+        pass
+
+    def run(cfg, resume=None, deadline=None):
+        seen.append((cfg, resume))
+        raise Handed
+
+    monkeypatch.setattr(campaign.driver, "run", run)
+    with pytest.raises(Handed):
+        campaign.train([short, sparse_cur], 300, results, tmp_path / "lease")
+    ((cfg, resume),) = seen
+    assert cfg.run.init_from == results / short.name and cfg.env.n_agents == 3 and resume is None
+
+
 def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):
     short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
     results = tmp_path / "results"

@@ -100,28 +100,31 @@ def scene(request):
 
 
 LONGEST_FIRST = (
-    "test_ppo.py",  # 418 s
-    "test_cli.py",  # 374
-    "test_campaign.py",  # 268
-    "test_env.py",  # 226
-    "test_maac.py",  # 187
-    "test_bfloat16_learning.py",  # 163
-    "test_nn.py",  # 110
-    "test_assign.py",  # 100
-    "test_sharding.py",  # 82
-    "test_scene_registry.py",  # 50
-    "test_assign_pallas.py",  # 47
-    "test_pettingzoo.py",  # 41
-    "test_runs.py",  # 38
-    "test_cpu.py",  # 35
-    "test_render.py",  # 33
-    "test_packaging.py",  # 15
+    "test_cli.py",  # 385 s
+    "test_ppo.py",  # 371
+    "test_campaign.py",  # 245
+    "test_env.py",  # 180
+    "test_maac.py",  # 162
+    "test_bfloat16_learning.py",  # 156
+    "test_nn.py",  # 140
+    "test_normaliser_pallas.py",  # 89
+    "test_assign.py",  # 69
+    "test_sharding.py",  # 69
+    "test_pettingzoo.py",  # 61
+    "test_scene_registry.py",  # 47
+    "test_assign_pallas.py",  # 37
+    "test_render.py",  # 32
+    "test_mlp_pallas.py",  # 31
+    "test_runs.py",  # 29
+    "test_cpu.py",  # 27
+    "test_entity_pallas.py",  # 21
+    "test_packaging.py",  # 19
 )
 """Test files by their time in a cold run on a 2-core CPU, longest first (the sum of their tests' durations,
-2026-12-19, docs/BENCHMARKS.md). With ``--dist loadfile --no-loadscope-reorder`` (the README's command) the two
-workers take the files in this order, longest first as for sharing any jobs between machines, instead of xdist's
-order by test count, which left the long one-test files (the learning floors) for last. Files not named here
-follow, in their own order."""
+2026-12-21, eighth session: ``--durations=0``, 2170 s over the two workers; docs/BENCHMARKS.md). With ``--dist
+loadfile --no-loadscope-reorder`` (the README's command) the two workers take the files in this order, longest
+first as for sharing any jobs between machines, instead of xdist's order by test count, which left the long
+one-test files (the learning floors) for last. Files not named here follow, in their own order."""
 
 
 def pytest_collection_modifyitems(session, config, items):

@@ -210,15 +210,6 @@ def source_finished(source: Path, name: str, by_name: dict[str, Entry]) -> bool:
     return finished(source, known) if known else (source / "eval.json").is_file()
 
 
-def start_file(source: Path) -> Path | None:
-    """The file in the finished run folder ``source`` that a curriculum run's parameters come from: its
-    parameters alone (``params.npz``) where they are, else its portable checkpoint; None if neither is here."""
-    for name in (runs.PARAMS, runs.PORTABLE):
-        if (source / name).is_file():
-            return source / name
-    return None
-
-
 def status_lines(entries: list[Entry], results: Path) -> list[str]:
     lines = []
     width = max((len(e.name) for e in entries), default=0)
@@ -344,7 +335,7 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
                     print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
                     held += 1
                     continue
-                if not (folder / runs.PORTABLE).is_file() and start_file(source) is None:
+                if not (folder / runs.PORTABLE).is_file() and runs.params_file(source) is None:
                     print(
                         f"{entry.name}: waits for {source / runs.PARAMS}: {entry.source} is finished but its "
                         "parameters (they start this run) are not here; carry them (train/campaign.py --carry)",

@@ -220,9 +220,7 @@ def warm_start(cfg: Config, learner: Learner, state):
     if str(source).startswith(pretrained.PREFIX):
         path = pretrained.path(str(source).removeprefix(pretrained.PREFIX))
     else:
-        path = source
-        if source.is_dir():  # its whole checkpoint, else its parameters alone (a finished campaign run's)
-            path = source / runs.PORTABLE if (source / runs.PORTABLE).is_file() else source / runs.PARAMS
+        path = (runs.params_file(source) or source / runs.PORTABLE) if source.is_dir() else source
     if not path.is_file():
         raise FileNotFoundError(
             f"--init-from {source}: expected a run folder holding {runs.PORTABLE} or {runs.PARAMS}, or a portable "

@@ -276,6 +276,15 @@ def save_params_only(portable: Path, out: Path) -> Path:
     return out
 
 
+def params_file(run_dir: Path) -> Path | None:
+    """The file of ``run_dir`` that its parameters load from (``load_params``): its portable checkpoint, else its
+    parameters alone (``PARAMS``); None if it holds neither."""
+    for name in (PORTABLE, PARAMS):
+        if (run_dir / name).is_file():
+            return run_dir / name
+    return None
+
+
 class ParamsOnly(NamedTuple):
     """A portable checkpoint cut to its parameters (a shipped policy): the same array names as a run's."""
 

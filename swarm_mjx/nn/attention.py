@@ -43,14 +43,14 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
-KERNELS: tuple[str, ...] = ("xla", "pallas", "pallas-dot", "pallas-acc", "fused")
+_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc"}
+"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``weight_grads``."""
+KERNELS: tuple[str, ...] = ("xla", *_WEIGHT_GRADS, "fused")
 """How the adaptive normaliser runs: its MLPs in jnp ("xla"), each MLP a Pallas kernel ("pallas",
 ``mlp_pallas``; "pallas-dot": the same kernels with the backward's weight gradients as ``tl.dot``s accumulated
 per group, ``weight_grads="dot"``; "pallas-acc": summed elementwise over a group and reduced once,
 ``weight_grads="acc"``), or the whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused",
 ``normaliser_pallas``)."""
-_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc"}
-"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``weight_grads``."""
 SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
 

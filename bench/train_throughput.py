@@ -21,10 +21,12 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           remat, a second forward per rollout step for the final observations);
   fast:   every exact lever (the defaults now); ``fast-bf16``: and bfloat16 activations; ``fast-pallas``: and
           the adaptive normaliser's MLPs as fused Pallas kernels (``normaliser_kernel="pallas"``: the default on
-          one GPU, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-dot``: those kernels with the
-          backward's weight gradients as float32 ``tl.dot``s accumulated per env (``normaliser_kernel=
+          one GPU until 2026-12-21, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-dot``: those
+          kernels with the backward's weight gradients as float32 ``tl.dot``s accumulated per env (``normaliser_kernel=
           "pallas-dot"``); ``fast-pallas-acc``: summed elementwise per env and reduced once (``normaliser_kernel=
-          "pallas-acc"``); ``fast-pallas-bf16``: ``fast-pallas`` and bfloat16; ``fast-fused``:
+          "pallas-acc"``, the default on one GPU since 2026-12-21), ``fast-pallas-acc-bf16`` and
+          ``fast-pallas-acc-entity`` the same with bfloat16 or with the fused entity kernels (below);
+          ``fast-pallas-bf16``: ``fast-pallas`` and bfloat16; ``fast-fused``:
           the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
           (``entity_kernel="pallas"``); ``fast-pallas-entity``: with the Pallas normaliser as well;
@@ -68,6 +70,8 @@ SETTINGS: dict[str, dict] = {
     "fast-pallas": {**_FAST, "normaliser_kernel": "pallas"},
     "fast-pallas-dot": {**_FAST, "normaliser_kernel": "pallas-dot"},
     "fast-pallas-acc": {**_FAST, "normaliser_kernel": "pallas-acc"},
+    "fast-pallas-acc-bf16": {**_FAST, "normaliser_kernel": "pallas-acc", "dtype": "bfloat16"},
+    "fast-pallas-acc-entity": {**_FAST, "normaliser_kernel": "pallas-acc", "entity_kernel": "pallas"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
     "fast-fused": {**_FAST, "normaliser_kernel": "fused"},
     "fast-entity": {**_FAST, "entity_kernel": "pallas"},

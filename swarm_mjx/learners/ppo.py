@@ -42,16 +42,16 @@ class GNNConfig:
 
     normaliser_kernel: Literal["auto", "xla", "pallas", "pallas-dot", "pallas-acc", "fused"] = "auto"
     """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops), "pallas" (one fused Pallas kernel per MLP
-    and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU), "pallas-dot"
-    (the same, the backward's weight gradients as float32 ``tl.dot``s accumulated over each env's elements by one
-    program, ``mlp_pallas``'s ``weight_grads="dot"``; not yet compiled or timed on a GPU), "pallas-acc" (the same
-    program, the weight gradients summed elementwise and reduced once, ``weight_grads="acc"``; not yet compiled or
-    timed on a GPU) or "fused" (the
-    whole normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``; not yet compiled
-    or timed on a GPU). The same network and values; a matter of speed. "auto": "pallas" where JAX runs on one
-    GPU (on an H200, coverage-30 sparse: 20.9k env steps/s, compiled in 40 s, where the XLA form spent minutes in
-    XLA's autotuning of its reductions; docs/BENCHMARKS.md, 2026-12-20), else "xla" (on a CPU Pallas only
-    interprets; over several GPUs the kernel's sharding is not measured)."""
+    and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU), "pallas-acc"
+    (the same forward; the backward one program per env over its blocks, the weight gradients summed elementwise
+    and reduced once, ``mlp_pallas``'s ``weight_grads="acc"``), "pallas-dot" (the same program, the weight
+    gradients as float32 ``tl.dot``s, ``weight_grads="dot"``: 0.66x "pallas" on an H200) or "fused" (the whole
+    normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``: 0.93x). The same network
+    and values; a matter of speed. "auto": "pallas-acc" where JAX runs on one GPU (on an H200, coverage-30
+    sparse, one process: 22.5k env steps/s against 21.6k for "pallas", 1.04x, and 14.2k for "pallas-dot";
+    "pallas" had replaced the XLA form, which spent minutes in XLA's autotuning of its reductions;
+    docs/BENCHMARKS.md, 2026-12-20 and 2026-12-21), else "xla" (on a CPU Pallas only interprets; over several
+    GPUs the kernel's sharding is not measured)."""
 
     entity_kernel: Literal["xla", "pallas"] = "xla"
     """How the entity encoder and the agent-to-entity attention run: "xla" (the ``[N, M, hidden]`` encodings in
@@ -83,7 +83,7 @@ class GNNConfig:
         """``normaliser_kernel`` with "auto" resolved for the backend JAX runs on now."""
         if self.normaliser_kernel != "auto":
             return self.normaliser_kernel
-        return "pallas" if one_gpu() else "xla"
+        return "pallas-acc" if one_gpu() else "xla"
 
     def validate(self) -> None:
         check_positive(self, ("hidden",))

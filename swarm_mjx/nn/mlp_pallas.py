@@ -13,10 +13,12 @@ hidden layer in registers:
   - "sum" (the default): ``g_x[e, i]`` per element, and per program the partial sums of ``g_w1``, ``g_b1`` and
     ``g_w2`` over its block, added up in XLA afterwards (a few hundred floats per program). Those sums run along
     the element axis of the ``[BLOCK, K]`` tile: reductions across a program's threads in Triton, four per block.
-  - "acc": the same one program per group as "dot", but each weight gradient summed elementwise into a
-    ``[BLOCK, K]`` accumulator carried over the group's blocks (a thread adds its own entries: no exchange
+  - "acc": the same one program per group as "dot", but each weight gradient summed elementwise into an
+    ``[acc_block, K]`` accumulator carried over the group's blocks (a thread adds its own entries: no exchange
     between threads, no wasted products) and reduced along the element axis once per group, not once per block:
-    ``d + 2`` accumulators in registers, so a smaller ``block`` (32, 64) keeps them from spilling.
+    ``d + 2`` accumulators in registers, so a small ``acc_block`` (``ACC_BLOCK``) keeps them from spilling. What
+    the network uses on one GPU (``GNNConfig.normaliser_kernel="auto"``): 1.04x "sum" in a coverage-30 update on
+    an H200.
   - "dot": ``g_x`` as before (a reduction along the hidden axis, as the forward's), and the weight gradients as
     matrix products, which Triton lowers to ``tl.dot``: with ``L [16, BLOCK]`` whose rows are ``x_0 .. x_{d-1}``,
     ones and zeros, ``L @ g_pre`` gives ``g_w1`` (rows ``0 .. d-1``) and ``g_b1`` (row ``d``); with ``M [16,
@@ -65,7 +67,8 @@ __all__ = ["ACC_BLOCK", "BLOCK", "BLOCKS", "WEIGHT_GRADS", "relu_mlp_pallas"]
 
 BLOCK = 128  # elements per program (coverage-30's 3600 per env and head set pad to 3712: 3% waste)
 NUM_WARPS = 4  # Triton warps per program; to be tuned on a GPU
-ACC_BLOCK = 32  # "acc": elements per step of the backward's loop (4 accumulators [32, 64] for psi: 64 KB a program)
+ACC_BLOCK = 16  # "acc": elements per step of the backward's loop (4 accumulators [16, 64] for psi: 16 KB a program;
+# on an H200 psi's backward took 4.55 ms at 16 against 4.85 ms at 32, 4 warps; docs/BENCHMARKS.md 2026-12-21)
 BLOCKS = 32  # "dot": most blocks one backward program loops over (coverage-30's 29 per env: one program per env)
 WEIGHT_GRADS: tuple[str, ...] = ("sum", "dot", "acc")
 """How the backward sums the weight gradients: element-axis reductions per block ("sum"), ``tl.dot``s ("dot") or

@@ -2,6 +2,7 @@
 
     python bench/assign_trips.py                      # n = 30, 256 envs, one 50-step episode
     python bench/assign_trips.py --n 100 --envs 128
+    python bench/assign_trips.py --n 300 --envs 32 --steps 20 --substeps 1   # the env bench's "1 substep" row
 
 On a GPU each ``while_loop`` trip costs a fixed latency and a batch runs as many trips as its slowest
 member, so the trip counts (per-step mean over the batch, per-step maximum) are what the reward's
@@ -27,9 +28,9 @@ import swarm_mjx
 from swarm_mjx import assign, wrappers
 
 
-def positions(n: int, envs: int, steps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def positions(n: int, envs: int, steps: int, seed: int, substeps: int = 10) -> tuple[np.ndarray, np.ndarray]:
     """Agent positions [steps, envs, n, 2] under random actions, and the landmarks [envs, n, 2]."""
-    env = swarm_mjx.make("coverage", n_agents=n, episode_length=steps)
+    env = swarm_mjx.make("coverage", n_agents=n, episode_length=steps, substeps=substeps)
     benv = wrappers.batch(env, envs, auto_reset=False)
     key = jax.random.PRNGKey(seed)
     state = benv.reset(key)
@@ -56,9 +57,10 @@ def main() -> None:
     p.add_argument("--envs", type=int, default=256)
     p.add_argument("--steps", type=int, default=50)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--substeps", type=int, default=10, help="physics substeps per control step (the env's 10)")
     p.add_argument("--out", type=Path, default=Path("bench/results/assign_trips.json"))
     args = p.parse_args()
-    pos, marks = positions(args.n, args.envs, args.steps, args.seed)
+    pos, marks = positions(args.n, args.envs, args.steps, args.seed, args.substeps)
     cold, warm = _solver(False), _solver(True)
     duals = jnp.full((args.envs, args.n), jnp.nan, jnp.float32)  # the first step is cold in both
     duals_mixed = duals
@@ -82,8 +84,12 @@ def main() -> None:
     keys = ("cold_mean", "cold_max", "warm_mean", "warm_max", "mixed_mean", "mixed_max")
     summary = {k: float(np.mean([r[k] for r in later])) for k in keys}
     meta = {"date": date.today().isoformat(), "device": jax.devices()[0].device_kind, "jax": jax.__version__}
-    meta.update(n=args.n, envs=args.envs, steps=args.steps, seed=args.seed)
-    print(f"coverage-{args.n}, {args.envs} envs, steps 1-{args.steps - 1} (averaged over steps)")
+    meta.update(n=args.n, envs=args.envs, steps=args.steps, seed=args.seed, substeps=args.substeps)
+    meta["max_abs_position"] = float(np.abs(pos).max())
+    print(
+        f"coverage-{args.n}, {args.substeps} substeps, {args.envs} envs, steps 1-{args.steps - 1} (averaged over"
+        f" steps); largest |agent coordinate| {meta['max_abs_position']:.2f}"
+    )
     print("| solve | trips, batch mean | trips, batch max |\n|---|---|---|")
     print(f"| cold | {summary['cold_mean']:.1f} | {summary['cold_max']:.1f} |")
     print(f"| warm | {summary['warm_mean']:.1f} | {summary['warm_max']:.1f} |")

@@ -234,10 +234,11 @@ def _unsafe_fraction(batch: int, steps: int, **overrides) -> float:
 REWARDS = {"coverage": "assignment reward", "formation": "assignment reward (two rings)", "soccer": "goal reward"}
 
 
-def suite_profile(steps, batch=4096, n=None, scene="coverage"):
+def suite_profile(steps, batch=4096, n=None, scene="coverage", only=None):
     """``scene`` at ``n`` agents (its default size where None), one stage changed at a time (what each stage
     costs at this n); for coverage also the contact variants, the nearest-agent reward and the assignment
-    alone."""
+    alone. ``only``: the variants whose name contains one of these strings (the assignment alone as
+    "assignment")."""
     base = swarm_mjx.config_for(scene, **({} if n is None else {"n_agents": n}))
     n = base.n_agents
     variants = {
@@ -251,6 +252,8 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage"):
     }
     if scene == "coverage":
         variants.update(_coverage_variants(base))
+    if only:
+        variants = {name: kw for name, kw in variants.items() if any(o in name for o in only)}
     rows = []
     for name, kw in variants.items():
         rows.append(
@@ -267,7 +270,8 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage"):
             rows[-1]["unsafe_steps"] = _unsafe_fraction(batch, steps, n_agents=n, **kw)
             print(f"  steps with the neighbour list flagged unsafe: {rows[-1]['unsafe_steps']:.3f}", flush=True)
         _print(rows[-1])
-    if scene == "coverage":  # the assignment alone, batch x one n x n solve, as the reward computes it per step
+    if scene == "coverage" and (not only or any(o in "assignment alone" for o in only)):
+        # the assignment alone, batch x one n x n solve, as the reward computes it per step
         costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
         rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
         _print(rows[-1])
@@ -404,7 +408,8 @@ def main() -> None:
     p.add_argument("--profile-n", type=int, help="profile suite: this many agents (default: the scene's)")
     p.add_argument("--profile-scene", default="coverage", choices=swarm_mjx.SCENES, help="profile suite's scene")
     p.add_argument("--all-batches-for", nargs="+", default=list(swarm_mjx.SCENES), help="main suite")
-    p.add_argument("--only", nargs="+", help="levers suite: run only the variants whose name contains one of these")
+    only = "levers and profile suites: only the variants whose name contains one of these"
+    p.add_argument("--only", nargs="+", help=only)
     p.add_argument(
         "--env-set",
         nargs="+",
@@ -442,7 +447,7 @@ def main() -> None:
         elif s == "scaling":
             suite_scaling(args.steps, batch=args.profile_batch, sizes=args.sizes)
         elif s == "profile":
-            suite_profile(args.steps, batch=args.profile_batch, n=args.profile_n, scene=args.profile_scene)
+            suite_profile(args.steps, args.profile_batch, args.profile_n, args.profile_scene, args.only)
         elif s == "levers":
             suite_levers(args.steps, batch=args.profile_batch, only=args.only)
         else:

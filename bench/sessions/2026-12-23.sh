@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# GPU session script after the H200 calls of 2026-12-21, ninth session (docs/BENCHMARKS.md, "On an H200
+# (2026-12-21, ninth session)"): "pallas-acc" (psi's weight gradients summed per env) ran at 1.04x "pallas" and
+# is now the default on one GPU, with 16-high accumulators that were timed in psi alone, not yet in an update.
+# What is left after the normaliser is the entity path: 27% of a sparse update and 64% of a dense one, its
+# kernels at the card's memory rate. The fused entity kernels (encodings recomputed, never stored) have not
+# compiled at 128 pairs a block and have never been timed: they go first. One call, most wanted first, each step
+# cut to the time left of TOTAL_S (a call may run 600 s). Each step's log and JSON land in a work folder packed
+# into ONE tar in $OUT after every step.
+#   PART=1: #15: the entity kernels alone at 64 and 32 pairs; coverage-30 sparse: fast-pallas beside
+#           fast-pallas-acc (the default as committed), fast-pallas-acc-entity and fast-pallas-acc-bf16;
+#           dense: fast beside fast-entity; soccer-20 sparse fast-pallas beside fast-pallas-acc; phi alone.
+#   PART=mini: for a call of under 3 minutes: the entity kernels alone, then fast-pallas-acc beside
+#           fast-pallas-acc-entity on coverage-30 sparse.
+#   PART=2: #19: the n = 300 profile's rows past "1 substep" (the neighbour list, no contacts), formation-20 and
+#           soccer-20 profiles at B = 16384.
+# JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
+# machine loads what an earlier one compiled.
+. "$(dirname "$0")/steps.sh"
+EK="python3 bench/entity_kernel.py --samples 4096 --ops attention --pairs 64 32 --warps 4 --stages 1 \
+  --precisions tf32 --repeat 3"
+if [ "$PART" = mini ]; then
+  step entity_kernel 60 $EK --out "$W/entity_kernel.json"
+  step cov_entity 150 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc fast-pallas-acc-entity \
+    $Q --out "$W/cov_entity.json"
+elif [ "$PART" = 1 ]; then
+  step entity_kernel 70 $EK --out "$W/entity_kernel.json"
+  step cov_settings 230 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-acc \
+    fast-pallas-acc-entity fast-pallas-acc-bf16 $Q --out "$W/cov_settings.json"
+  step dense_entity 110 $TT --scenes coverage --attentions dense --settings fast fast-entity $Q \
+    --out "$W/dense_entity.json"
+  step soccer_acc 150 $TT --scenes soccer --attentions sparse --settings fast-pallas fast-pallas-acc $Q \
+    --out "$W/soccer_acc.json"
+  step phi_kernel 60 python3 bench/normaliser_mlp.py --samples 4096 --mlps phi --blocks 128 --warps 4 \
+    --acc-blocks 16 32 --dot-blocks 32 --out "$W/phi_kernel.json"
+else
+  # #19 item 4: what grows with n at 300 past the assignment (1 substep is slower there: agents fly, the
+  # assignment's trips triple; docs/BENCHMARKS.md, ninth session).
+  step profile_n300 200 python3 bench/env_throughput.py --suites profile --profile-n 300 --profile-batch 1024 \
+    --steps 20 --only "no contacts" "neighbour list" "nearest-agent" "assignment" "5 substeps" \
+    --out "$W/env_profile_n300.json"
+  step profile_soccer 150 python3 bench/env_throughput.py --suites profile --profile-scene soccer \
+    --profile-batch 16384 --steps 20 --out "$W/env_profile_soccer.json"
+  step profile_formation 150 python3 bench/env_throughput.py --suites profile --profile-scene formation \
+    --profile-batch 16384 --steps 20 --out "$W/env_profile_formation.json"
+fi

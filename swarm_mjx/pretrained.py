@@ -25,7 +25,7 @@ PREFIX = "pretrained:"
 """``--init-from pretrained:NAME`` names a shipped policy rather than a path."""
 
 BY_SCENE = {
-    "coverage": "coverage-5-sparsemax-cpu",
+    "coverage": "coverage-5-sparse-gpu",
     "formation": "formation-4-sparsemax-cpu",
     "soccer": "soccer-2v2-1m-cpu",
 }

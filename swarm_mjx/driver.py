@@ -95,14 +95,16 @@ class _StopFlag:
             signal.signal(sig, old)
 
 
-def _rows(metrics, first_update: int, steps_per_update: int, wall: float) -> list[dict]:
-    """Per-update rows from chunk metrics {name: [S, K]}: each value a list over seeds."""
+def _rows(metrics, first_update: int, steps_per_update: int, wall: float, call_s: float) -> list[dict]:
+    """Per-update rows from chunk metrics {name: [S, K]}: each value a list over seeds. ``update_time``: the
+    chunk's jitted call (``call_s`` seconds, compilation included in a run's first) per update, so that
+    ``wall_time``'s steps less it are what the loop spends outside training (checkpoints, evaluation, logs)."""
     m = jax.device_get(metrics)
     k = next(iter(m.values())).shape[1]
     rows = []
     for i in range(k):
         u = first_update + i + 1
-        row = {"update": u, "env_steps": u * steps_per_update, "wall_time": wall}
+        row = {"update": u, "env_steps": u * steps_per_update, "wall_time": wall, "update_time": call_s / k}
         row.update({name: np.asarray(v[:, i], np.float64).tolist() for name, v in m.items()})
         rows.append(row)
     return rows
@@ -332,9 +334,10 @@ def train_loop(
                 calls[k] = jax.jit(jax.vmap(learner.make_update(k)))
             state, metrics = calls[k](state)
             jax.block_until_ready(state.update)
+            call_s = time.monotonic() - started
             if t_chunk0 is None:  # the first call includes compilation: time from its end
                 t_chunk0, steps0 = time.perf_counter(), done + k
-            rows = _rows(metrics, done, spu, progress.wall0 + time.perf_counter() - t0)
+            rows = _rows(metrics, done, spu, progress.wall0 + time.perf_counter() - t0, call_s)
             for row in rows:
                 progress.episodes = progress.episodes + np.asarray(row["episodes"])
                 row["episodes_total"] = progress.episodes

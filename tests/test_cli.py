@@ -58,6 +58,9 @@ def test_smoke_run_writes_every_file(smoke_run):
     rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["update"] for r in rows] == list(range(1, STRAIGHT + 1))
     assert {"reward_per_step", "loss/entropy", "attention_sparsity", "env_steps", "wall_time"} <= set(rows[0])
+    # The jitted calls' time is a part of the wall clock; the rest is what the loop does between them.
+    spent = np.cumsum([r["update_time"] for r in rows])
+    assert all(r["update_time"] > 0 for r in rows) and all(spent <= [r["wall_time"] + 1e-3 for r in rows])
     ev = json.loads((out / "eval.json").read_text())
     assert ev["goal_red"] + ev["goal_blue"] + ev["draw"] == pytest.approx(1.0)
     assert "env steps/s" in stdout and "ETA" in stdout

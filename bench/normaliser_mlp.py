@@ -14,6 +14,8 @@ gradient, g and g_x). Rows:
 - ``pallas-acc b<block> w<warps> a<acc_block>``: the same forward, the backward with ``weight_grads="acc"``
   (the weight gradients summed elementwise into accumulators of ``acc_block`` elements, one of
   ``--acc-blocks``, over a group and reduced once);
+- with ``--layouts hidden``, the ``pallas`` and ``pallas-acc`` rows again with ``layout="hidden"`` (``[K, block]``
+  tiles; ``w<warps>h`` in the name);
 - ``xla``: ``attention._relu_mlp``, autodiff's backward (stores the hidden layer);
 - ``xla-remat``: ``attention.relu_mlp``, the hand-written recomputing backward (``SwarmGNN(remat=True)``).
 
@@ -85,10 +87,12 @@ def mlp_impls(args, mlp_name: str, on_cpu: bool, rng) -> tuple[jax.Array, list]:
         for block in args.blocks:  # per block and warp count: the three backwards side by side
             for warps in args.warps:
                 kw = {"block": block, "num_warps": warps}
-                impls.append((f"pallas b{block} w{warps}", partial(relu_mlp_pallas, **kw)))
-                for a in args.acc_blocks:
-                    acc = partial(relu_mlp_pallas, **kw, weight_grads="acc", acc_block=a)
-                    impls.append((f"pallas-acc b{block} w{warps} a{a}", acc))
+                for layout in args.layouts:  # "hidden": [K, block] tiles, named by an "h" after the warps
+                    lkw, tag = {**kw, "layout": layout}, "h" if layout == "hidden" else ""
+                    impls.append((f"pallas b{block} w{warps}{tag}", partial(relu_mlp_pallas, **lkw)))
+                    for a in args.acc_blocks:
+                        acc = partial(relu_mlp_pallas, **lkw, weight_grads="acc", acc_block=a)
+                        impls.append((f"pallas-acc b{block} w{warps}{tag} a{a}", acc))
                 for n in args.dot_blocks:
                     dot = partial(relu_mlp_pallas, **kw, weight_grads="dot", blocks=n)
                     impls.append((f"pallas-dot b{block} w{warps} n{n}", dot))
@@ -140,10 +144,17 @@ def main() -> None:
     p.add_argument("--fused-rows", nargs="+", type=int, default=[4, 8, 16], help="rows per tile (--mlps scores)")
     p.add_argument("--warps", nargs="+", type=int, default=[2, 4, 8])
     p.add_argument(
-        "--dot-blocks", nargs="+", type=int, default=[32], help="pallas-dot: most blocks a backward program loops over"
+        "--dot-blocks", nargs="*", type=int, default=[32], help="pallas-dot: most blocks a backward program loops over"
     )
     p.add_argument(
-        "--acc-blocks", nargs="+", type=int, default=[32], help="pallas-acc: elements per step of the backward's loop"
+        "--acc-blocks", nargs="*", type=int, default=[32], help="pallas-acc: elements per step of the backward's loop"
+    )
+    p.add_argument(
+        "--layouts",
+        nargs="+",
+        default=["elements"],
+        choices=["elements", "hidden"],
+        help="the MLP kernels' tiles: [block, K] ('elements') or [K, block] ('hidden': rows named 'w<warps>h')",
     )
     p.add_argument("--repeat", type=int, default=10)
     p.add_argument("--interpret", action="store_true", help="run the Pallas rows in interpret mode (a CPU)")

@@ -26,6 +26,7 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           "pallas-dot"``); ``fast-pallas-acc``: summed elementwise per env and reduced once (``normaliser_kernel=
           "pallas-acc"``, the default on one GPU since 2026-12-21), ``fast-pallas-acc-bf16`` and
           ``fast-pallas-acc-entity`` the same with bfloat16 or with the fused entity kernels (below);
+          ``fast-pallas-acc-hidden``: its MLP kernels' tiles ``[K, block]`` (``"pallas-acc-hidden"``);
           ``fast-pallas-bf16``: ``fast-pallas`` and bfloat16; ``fast-fused``:
           the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
@@ -71,6 +72,7 @@ SETTINGS: dict[str, dict] = {
     "fast-pallas-dot": {**_FAST, "normaliser_kernel": "pallas-dot"},
     "fast-pallas-acc": {**_FAST, "normaliser_kernel": "pallas-acc"},
     "fast-pallas-acc-bf16": {**_FAST, "normaliser_kernel": "pallas-acc", "dtype": "bfloat16"},
+    "fast-pallas-acc-hidden": {**_FAST, "normaliser_kernel": "pallas-acc-hidden"},
     "fast-pallas-acc-entity": {**_FAST, "normaliser_kernel": "pallas-acc", "entity_kernel": "pallas"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
     "fast-fused": {**_FAST, "normaliser_kernel": "fused"},

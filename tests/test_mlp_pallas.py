@@ -176,6 +176,56 @@ def test_acc_backward_lowers_through_triton() -> None:
         assert "tt.dot" not in bwd and bwd.count("scf.for") == 1
 
 
+@pytest.mark.parametrize("form", ["sum", "acc"])
+@pytest.mark.parametrize(("d", "k", "shape"), [(2, 64, (2, 30, 30)), (1, 16, (3, 5, 7)), (2, 10, (70,))])
+def test_hidden_major_layout_is_the_same_mlp(form: str, d: int, k: int, shape: tuple) -> None:
+    """``layout="hidden"`` (``[K, block]`` tiles) gives the "elements" layout's values and gradients and the XLA
+    form's, for the forward and the "sum" and "acc" backwards, also under ``vmap`` over envs and seeds."""
+    x, w1, b1, w2, g = _case(7 * d + k, shape, d, k)
+    hidden = partial(relu_mlp_pallas, weight_grads=form, layout="hidden")
+    out, grads = _vjp(hidden, x, (w1, b1, w2), g)
+    out_el, grads_el = _vjp(partial(relu_mlp_pallas, weight_grads=form), x, (w1, b1, w2), g)
+    out_ref, grads_ref = _vjp(relu_mlp, x, (w1, b1, w2), g)
+    _assert_close(out, out_el)  # sums over the hidden units in another order: float32 rounding
+    _assert_close(out, out_ref)
+    _assert_close(grads, grads_el)
+    _assert_close(grads, grads_ref)
+    seeds = [np.stack([w, 0.5 * w - 0.1]) for w in (w1, b1, w2)]
+
+    def loss(mlp):
+        return lambda w1, b1, w2: jnp.sum(jnp.sin(jax.vmap(lambda xe: mlp(xe, w1, b1, w2))(x)))
+
+    got = jax.jit(jax.vmap(jax.grad(loss(hidden), argnums=(0, 1, 2))))(*seeds)
+    want = jax.vmap(jax.grad(loss(relu_mlp), argnums=(0, 1, 2)))(*seeds)
+    _assert_close(got, want)
+
+
+def test_hidden_major_layout_lowers_through_triton() -> None:
+    """With ``layout="hidden"`` both passes lower through Triton with ``[K, block]`` tiles (64 x 128 forward, 64 x 16
+    in the "acc" backward's loop); ``layout="hidden"`` with ``weight_grads="dot"``, or an unknown layout, is
+    refused."""
+    w = [jnp.zeros(s) for s in ((2, 64), (64,), (64,))]
+    xs = jnp.zeros((8, 4, 30, 30, 2))
+    mlp = partial(relu_mlp_pallas, interpret=False, weight_grads="acc", layout="hidden")
+
+    def grad(w1, b1, w2, xs):
+        return jax.grad(lambda *w: jnp.sum(jax.vmap(lambda x: mlp(x, *w) ** 2)(xs)), argnums=(0, 1, 2))(w1, b1, w2)
+
+    lowered = jax.jit(grad).trace(*w, xs).lower(lowering_platforms=("cuda",))
+    assert lowered.as_text().count("__gpu$xla.gpu.triton") == 2
+    modules = _triton_modules(lowered)
+    if modules is not None:
+        (fwd,) = [m for m in modules if "scf.for" not in m]
+        (bwd,) = [m for m in modules if "scf.for" in m]
+        assert "tensor<64x128xf32>" in fwd and "tensor<128x64xf32>" not in fwd
+        assert "tensor<64x16xf32>" in bwd and "tensor<16x64xf32>" not in bwd
+    x, w = jnp.zeros((4, 2)), (jnp.zeros((2, 8)), jnp.zeros(8), jnp.zeros(8))
+    with pytest.raises(ValueError, match="layout must be one of 'elements', 'hidden'"):
+        relu_mlp_pallas(x, *w, weight_grads="dot", layout="hidden")
+    with pytest.raises(ValueError, match="got 'rows' with weight_grads='sum'"):
+        relu_mlp_pallas(x, *w, layout="rows")
+
+
 def test_dot_backward_refuses_what_it_cannot_serve() -> None:
     """An unknown ``weight_grads``, a block under Triton's dot's 16, more inputs than its 16 rows hold, ``blocks``
     under 1: each refused with what was expected."""
@@ -210,7 +260,7 @@ def _obs(seed: int, n: int = 6, m: int = 9) -> _Obs:
     )
 
 
-@pytest.mark.parametrize("kernel", ["pallas-dot", "pallas-acc"])
+@pytest.mark.parametrize("kernel", ["pallas-dot", "pallas-acc", "pallas-acc-hidden"])
 def test_pallas_dot_network_is_the_xla_network(kernel: str) -> None:
     """``normaliser_kernel="pallas-dot"`` and "pallas-acc": the parameters of "xla" (a checkpoint loads in
     either) and, up to float rounding, its outputs and loss gradient, over a batch of observations (the kernels

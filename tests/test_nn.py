@@ -660,7 +660,7 @@ def test_pallas_normaliser_network_and_its_triton_lowering() -> None:
     assert jax.tree.structure(fast.init(jax.random.key(71), one)) == jax.tree.structure(params)
 
     _assert_same_outputs_and_gradients(fast, ref, params, obs, atol=1e-5)
-    valid = "xla, pallas, pallas-dot, pallas-acc, fused"
+    valid = "xla, pallas, pallas-dot, pallas-acc, pallas-acc-hidden, fused"
     with pytest.raises(ValueError, match=f"unknown normaliser_kernel 'triton'; valid: {valid}"):
         make_network("sparse", normaliser_kernel="triton")
     # The config's "auto" (the default) is the XLA form on this CPU; a named kernel is kept; the label (run

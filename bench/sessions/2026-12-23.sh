@@ -7,13 +7,15 @@
 # compiled at 128 pairs a block and have never been timed: they go first. One call, most wanted first, each step
 # cut to the time left of TOTAL_S (a call may run 600 s). Each step's log and JSON land in a work folder packed
 # into ONE tar in $OUT after every step.
-#   PART=1: #15: the entity kernels alone at 64 and 32 pairs; coverage-30 sparse: fast-pallas beside
-#           fast-pallas-acc (the default as committed), fast-pallas-acc-entity and fast-pallas-acc-bf16;
+#   PART=1: #15: the entity kernels alone at 64 and 32 pairs; psi alone with [K, block] tiles; coverage-30
+#           sparse: fast-pallas beside fast-pallas-acc (the default as committed), fast-pallas-acc-hidden,
+#           fast-pallas-acc-entity and fast-pallas-acc-bf16;
 #           dense: fast beside fast-entity; soccer-20 sparse fast-pallas beside fast-pallas-acc; phi alone.
 #   PART=mini: for a call of under 3 minutes: the entity kernels alone, then fast-pallas-acc beside
 #           fast-pallas-acc-entity on coverage-30 sparse.
-#   PART=2: #19: the n = 300 profile's rows past "1 substep" (the neighbour list, no contacts), formation-20 and
-#           soccer-20 profiles at B = 16384.
+#   PART=2: #19: coverage-100 and 300 with the assignment as the Pallas search kernel beside JaxMARL; the
+#           n = 300 profile's rows not yet reached (the kernel, no contacts, the neighbour list, the nearest-agent
+#           reward, the assignment alone); soccer-20's profile at B = 16384.
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
 . "$(dirname "$0")/steps.sh"
@@ -25,8 +27,11 @@ if [ "$PART" = mini ]; then
     $Q --out "$W/cov_entity.json"
 elif [ "$PART" = 1 ]; then
   step entity_kernel 70 $EK --out "$W/entity_kernel.json"
-  step cov_settings 230 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-acc \
-    fast-pallas-acc-entity fast-pallas-acc-bf16 $Q --out "$W/cov_settings.json"
+  # psi alone with [K, block] tiles (layout="hidden"), the forward's sum over the hidden units within a thread.
+  step psi_layout 60 python3 bench/normaliser_mlp.py --samples 4096 --mlps psi --blocks 128 --warps 4 8 \
+    --acc-blocks 16 --dot-blocks --layouts elements hidden --out "$W/psi_layout.json"
+  step cov_settings 270 $TT --scenes coverage --attentions sparse --settings fast-pallas fast-pallas-acc \
+    fast-pallas-acc-hidden fast-pallas-acc-entity fast-pallas-acc-bf16 $Q --out "$W/cov_settings.json"
   step dense_entity 110 $TT --scenes coverage --attentions dense --settings fast fast-entity $Q \
     --out "$W/dense_entity.json"
   step soccer_acc 150 $TT --scenes soccer --attentions sparse --settings fast-pallas fast-pallas-acc $Q \
@@ -34,13 +39,15 @@ elif [ "$PART" = 1 ]; then
   step phi_kernel 60 python3 bench/normaliser_mlp.py --samples 4096 --mlps phi --blocks 128 --warps 4 \
     --acc-blocks 16 32 --dot-blocks 32 --out "$W/phi_kernel.json"
 else
-  # #19 item 4: what grows with n at 300 past the assignment (1 substep is slower there: agents fly, the
-  # assignment's trips triple; docs/BENCHMARKS.md, ninth session).
+  # #19 item 4: the assignment past n = 64 as one Pallas kernel (the search with rows loaded per trip; new,
+  # CPU-verified only) beside JaxMARL at B = 4096, then the n = 300 profile's rows not yet reached with the
+  # default (while-loop) and the kernel in one process. One substep is slower at n = 300: agents fly and the
+  # assignment's trips triple (docs/BENCHMARKS.md, ninth session), which puts it at half or more of the step.
+  step scaling_kernel 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
+    --env-set "assignment_impl='pallas'" --out "$W/env_scaling_kernel.json"
   step profile_n300 200 python3 bench/env_throughput.py --suites profile --profile-n 300 --profile-batch 1024 \
-    --steps 20 --only "no contacts" "neighbour list" "nearest-agent" "assignment" "5 substeps" \
+    --steps 20 --only "search kernel" "assignment" "no contacts" "neighbour list" "nearest-agent" \
     --out "$W/env_profile_n300.json"
-  step profile_soccer 150 python3 bench/env_throughput.py --suites profile --profile-scene soccer \
+  step profile_soccer 120 python3 bench/env_throughput.py --suites profile --profile-scene soccer \
     --profile-batch 16384 --steps 20 --out "$W/env_profile_soccer.json"
-  step profile_formation 150 python3 bench/env_throughput.py --suites profile --profile-scene formation \
-    --profile-batch 16384 --steps 20 --out "$W/env_profile_formation.json"
 fi

@@ -40,12 +40,15 @@ class GNNConfig:
     network (e.g. "dense", a named variant "<attention>-entity-dense": the networks then differ only in the
     communication graph, which is where the paper puts its sparse attention)."""
 
-    normaliser_kernel: Literal["auto", "xla", "pallas", "pallas-dot", "pallas-acc", "fused"] = "auto"
+    normaliser_kernel: Literal["auto", "xla", "pallas", "pallas-dot", "pallas-acc", "pallas-acc-hidden", "fused"] = (
+        "auto"
+    )
     """How the adaptive normaliser's scalar MLPs run: "xla" (jnp ops), "pallas" (one fused Pallas kernel per MLP
     and pass, the hidden layer recomputed in registers; Triton on a GPU, interpret mode on a CPU), "pallas-acc"
     (the same forward; the backward one program per env over its blocks, the weight gradients summed elementwise
     and reduced once, ``mlp_pallas``'s ``weight_grads="acc"``), "pallas-dot" (the same program, the weight
-    gradients as float32 ``tl.dot``s, ``weight_grads="dot"``: 0.66x "pallas" on an H200) or "fused" (the whole
+    gradients as float32 ``tl.dot``s, ``weight_grads="dot"``: 0.66x "pallas" on an H200), "pallas-acc-hidden"
+    ("pallas-acc" with ``[K, block]`` tiles, ``layout="hidden"``; not yet timed) or "fused" (the whole
     normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``: 0.93x). The same network
     and values; a matter of speed. "auto": "pallas-acc" where JAX runs on one GPU (on an H200, coverage-30
     sparse, one process: 22.5k env steps/s against 21.6k for "pallas", 1.04x, and 14.2k for "pallas-dot";

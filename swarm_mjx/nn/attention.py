@@ -43,13 +43,16 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
-_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc"}
+_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc", "pallas-acc-hidden": "acc"}
 """``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``weight_grads``."""
+_LAYOUTS = {"pallas-acc-hidden": "hidden"}
+"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``layout`` where it is not "elements"."""
 KERNELS: tuple[str, ...] = ("xla", *_WEIGHT_GRADS, "fused")
 """How the adaptive normaliser runs: its MLPs in jnp ("xla"), each MLP a Pallas kernel ("pallas",
 ``mlp_pallas``; "pallas-dot": the same kernels with the backward's weight gradients as ``tl.dot``s accumulated
 per group, ``weight_grads="dot"``; "pallas-acc": summed elementwise over a group and reduced once,
-``weight_grads="acc"``), or the whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused",
+``weight_grads="acc"``; "pallas-acc-hidden": that with ``[K, block]`` tiles, ``layout="hidden"``), or the
+whole of ``AdaptiveSparsemax.scores`` one Pallas kernel ("fused",
 ``normaliser_pallas``)."""
 SPARSE_INITS: tuple[str, ...] = ("paper", "sparsemax")
 
@@ -162,7 +165,8 @@ class ScalarMLP(nn.Module):
     fused kernel per pass that always recomputes the hidden layer (interpret mode on the CPU); "pallas-dot": the
     same with ``weight_grads="dot"`` (the backward's weight gradients as float32 ``tl.dot``s, one program per
     group of elements); "pallas-acc": with ``weight_grads="acc"`` (summed elementwise over a group, reduced
-    once). Same values. ("fused" is ``AdaptiveSparsemax``'s, which then reads ``weights`` instead
+    once); "pallas-acc-hidden": that with ``layout="hidden"`` (``[K, block]`` tiles; not yet timed). Same values.
+    ("fused" is ``AdaptiveSparsemax``'s, which then reads ``weights`` instead
     of calling the MLP.)"""
 
     @nn.compact
@@ -195,7 +199,8 @@ class ScalarMLP(nn.Module):
         if self.kernel in _WEIGHT_GRADS:
             from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
 
-            mlp = functools.partial(relu_mlp_pallas, weight_grads=_WEIGHT_GRADS[self.kernel])
+            layout = _LAYOUTS.get(self.kernel, "elements")
+            mlp = functools.partial(relu_mlp_pallas, weight_grads=_WEIGHT_GRADS[self.kernel], layout=layout)
         elif self.kernel == "xla":
             mlp = relu_mlp if self.remat else _relu_mlp
         else:

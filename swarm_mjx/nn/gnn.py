@@ -106,7 +106,8 @@ class SwarmGNN(nn.Module):
       normaliser_kernel: how the adaptive normaliser's MLPs run: "xla" (jnp; ``remat`` picks the backward),
         "pallas" (one fused Pallas kernel per MLP and pass, always recomputing; ``ScalarMLP.kernel``), "pallas-dot"
         (the same, the backward's weight gradients as ``tl.dot``s; ``mlp_pallas``'s ``weight_grads="dot"``),
-        "pallas-acc" (summed elementwise over a group and reduced once, ``weight_grads="acc"``) or "fused"
+        "pallas-acc" (summed elementwise over a group and reduced once, ``weight_grads="acc"``), "pallas-acc-hidden"
+        (that with ``[K, block]`` tiles) or "fused"
         (the whole normaliser's scores one Pallas kernel per pass; ``swarm_mjx.nn.normaliser_pallas``). Same values.
       entity_attention: the agent-to-entity attention's normaliser; None: the same as ``attention`` (the
         paper names sparse attention for the communication graph only; "dense" makes the three networks

@@ -56,6 +56,7 @@ verified on the CPU only (interpret mode and the lowering to Triton IR), not yet
 from __future__ import annotations
 
 from functools import cache, partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -63,58 +64,92 @@ from jax.experimental import pallas as pl
 
 from swarm_mjx.pallas_grid import fold_batch_into_grid, pow2, triton_options
 
-__all__ = ["ACC_BLOCK", "BLOCK", "BLOCKS", "WEIGHT_GRADS", "relu_mlp_pallas"]
+__all__ = ["ACC_BLOCK", "BLOCK", "BLOCKS", "LAYOUTS", "WEIGHT_GRADS", "relu_mlp_pallas"]
 
 BLOCK = 128  # elements per program (coverage-30's 3600 per env and head set pad to 3712: 3% waste)
 NUM_WARPS = 4  # Triton warps per program; to be tuned on a GPU
 ACC_BLOCK = 16  # "acc": elements per step of the backward's loop (4 accumulators [16, 64] for psi: 16 KB a program;
 # on an H200 psi's backward took 4.55 ms at 16 against 4.85 ms at 32, 4 warps; docs/BENCHMARKS.md 2026-12-21)
 BLOCKS = 32  # "dot": most blocks one backward program loops over (coverage-30's 29 per env: one program per env)
+LAYOUTS: tuple[str, ...] = ("elements", "hidden")
+"""A block's tile of elements by hidden units: ``[BLOCK, K]`` ("elements") or ``[K, BLOCK]`` ("hidden")."""
 WEIGHT_GRADS: tuple[str, ...] = ("sum", "dot", "acc")
 """How the backward sums the weight gradients: element-axis reductions per block ("sum"), ``tl.dot``s ("dot") or
 elementwise accumulators reduced once per group ("acc")."""
 _ROWS = 16  # rows of the dots' left operands: Triton's dot needs every dimension >= 16
 
 
-def _pre(x_ref, w1_ref, b1_ref):
-    """The hidden layer's pre-activations ``[BLOCK, K]`` of one block, and its inputs ``[BLOCK]`` per column."""
+class _Tile(NamedTuple):
+    """How a block's ``[elements, hidden]`` tile is laid out: ``LAYOUTS``' "elements" (``[BLOCK, K]``: the hidden
+    axis last) or "hidden" (``[K, BLOCK]``: the elements last, the axis Triton spreads threads along first, so
+    the sums over the hidden units stay within a thread)."""
+
+    hidden_major: bool
+
+    @property
+    def hidden_axis(self) -> int:
+        return 0 if self.hidden_major else 1
+
+    @property
+    def element_axis(self) -> int:
+        return 1 - self.hidden_axis
+
+    def per_element(self, v):  # [BLOCK] -> broadcast over the hidden units
+        return v[None, :] if self.hidden_major else v[:, None]
+
+    def per_unit(self, w):  # [K] -> broadcast over the elements
+        return w[:, None] if self.hidden_major else w[None, :]
+
+    def zeros(self, block: int, k: int):
+        return jnp.zeros((k, block) if self.hidden_major else (block, k), jnp.float32)
+
+
+_ELEMENT_MAJOR = _Tile(False)
+
+
+def _tile(layout: str) -> _Tile:
+    return _Tile(layout == "hidden")
+
+
+def _pre(x_ref, w1_ref, b1_ref, t: _Tile):
+    """The hidden layer's pre-activations (a ``t`` tile) of one block, and its inputs ``[BLOCK]`` per column."""
     xs = [x_ref[i, :] for i in range(x_ref.shape[0])]
-    pre = b1_ref[...][None, :]
+    pre = t.per_unit(b1_ref[...])
     for i, xi in enumerate(xs):
-        pre = pre + xi[:, None] * w1_ref[i, :][None, :]
+        pre = pre + t.per_element(xi) * t.per_unit(w1_ref[i, :])
     return xs, pre
 
 
-def _fwd_kernel(x_ref, w1_ref, b1_ref, w2_ref, o_ref):
-    _, pre = _pre(x_ref, w1_ref, b1_ref)
-    o_ref[...] = jnp.sum(jnp.maximum(pre, 0.0) * w2_ref[...][None, :], axis=1)
+def _fwd_kernel(x_ref, w1_ref, b1_ref, w2_ref, o_ref, *, t: _Tile):
+    _, pre = _pre(x_ref, w1_ref, b1_ref, t)
+    o_ref[...] = jnp.sum(jnp.maximum(pre, 0.0) * t.per_unit(w2_ref[...]), axis=t.hidden_axis)
 
 
-def _bwd_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw1_ref, gb1_ref, gw2_ref):
-    xs, pre = _pre(x_ref, w1_ref, b1_ref)
-    g = g_ref[...]
-    g_pre = jnp.where(pre > 0, g[:, None] * w2_ref[...][None, :], 0.0)  # [BLOCK, K]
+def _bwd_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw1_ref, gb1_ref, gw2_ref, *, t: _Tile):
+    xs, pre = _pre(x_ref, w1_ref, b1_ref, t)
+    g = t.per_element(g_ref[...])
+    g_pre = jnp.where(pre > 0, g * t.per_unit(w2_ref[...]), 0.0)  # a tile
     for i, xi in enumerate(xs):
-        gx_ref[i, :] = jnp.sum(g_pre * w1_ref[i, :][None, :], axis=1)
-        gw1_ref[i, :] = jnp.sum(xi[:, None] * g_pre, axis=0)
-    gb1_ref[...] = jnp.sum(g_pre, axis=0)
-    gw2_ref[...] = jnp.sum(g[:, None] * jnp.maximum(pre, 0.0), axis=0)
+        gx_ref[i, :] = jnp.sum(g_pre * t.per_unit(w1_ref[i, :]), axis=t.hidden_axis)
+        gw1_ref[i, :] = jnp.sum(t.per_element(xi) * g_pre, axis=t.element_axis)
+    gb1_ref[...] = jnp.sum(g_pre, axis=t.element_axis)
+    gw2_ref[...] = jnp.sum(g * jnp.maximum(pre, 0.0), axis=t.element_axis)
 
 
-def _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block: int):
+def _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block: int, t: _Tile = _ELEMENT_MAJOR):
     """Block ``j`` of a group in the looped backwards: its ``g_x`` written, and (inputs ``[block]`` per column,
-    cotangent ``[block]``, pre-activations and their cotangent ``[block, K]``) returned for the weight gradients."""
+    cotangent ``[block]``, pre-activations and their cotangent, ``t`` tiles) returned for the weight gradients."""
     d = w1_ref.shape[0]
-    w1 = [w1_ref[i, :][None, :] for i in range(d)]
+    w1 = [t.per_unit(w1_ref[i, :]) for i in range(d)]
     cols = pl.ds(pl.multiple_of(j * block, block), block)
     xs = [x_ref[i, cols] for i in range(d)]
     g = g_ref[cols]
-    pre = b1_ref[...][None, :]
+    pre = t.per_unit(b1_ref[...])
     for xi, w in zip(xs, w1, strict=True):
-        pre = pre + xi[:, None] * w
-    g_pre = jnp.where(pre > 0, g[:, None] * w2_ref[...][None, :], 0.0)  # [block, K]
+        pre = pre + t.per_element(xi) * w
+    g_pre = jnp.where(pre > 0, t.per_element(g) * t.per_unit(w2_ref[...]), 0.0)
     for i, w in enumerate(w1):
-        gx_ref[i, cols] = jnp.sum(g_pre * w, axis=1)
+        gx_ref[i, cols] = jnp.sum(g_pre * w, axis=t.hidden_axis)
     return xs, g, pre, g_pre
 
 
@@ -136,30 +171,32 @@ def _bwd_dot_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, blo
     gw_ref[...] = jax.lax.fori_loop(0, x_ref.shape[-1] // block, step, jnp.zeros((_ROWS, k), jnp.float32))
 
 
-def _bwd_acc_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int):
+def _bwd_acc_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int, t: _Tile = _ELEMENT_MAJOR):
     """One group, as ``_bwd_dot_kernel`` but the weight gradients summed elementwise: ``d + 2`` accumulators
-    ``[block, K]`` carried over the group's blocks (each thread adds its own entries, no exchange between
-    threads), reduced along the element axis once at the end into ``gw``'s rows ``0 .. d+1`` (the rest left
-    unwritten: the caller reads those rows only)."""
+    (``t`` tiles of ``block`` elements) carried over the group's blocks (each thread adds its own entries, no
+    exchange between threads), reduced along the element axis once at the end into ``gw``'s rows ``0 .. d+1``
+    (the rest left unwritten: the caller reads those rows only)."""
     d, k = w1_ref.shape
 
     def step(j, acc):
-        xs, g, pre, g_pre = _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block)
-        grads = [xi[:, None] * g_pre for xi in xs] + [g_pre, g[:, None] * jnp.maximum(pre, 0.0)]
+        xs, g, pre, g_pre = _group_block(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, j, block, t)
+        g = t.per_element(g)
+        grads = [t.per_element(xi) * g_pre for xi in xs] + [g_pre, g * jnp.maximum(pre, 0.0)]
         return tuple(a + b for a, b in zip(acc, grads, strict=True))
 
-    zero = tuple(jnp.zeros((block, k), jnp.float32) for _ in range(d + 2))
+    zero = tuple(t.zeros(block, k) for _ in range(d + 2))
     acc = jax.lax.fori_loop(0, x_ref.shape[-1] // block, step, zero)
     for i, a in enumerate(acc):
-        gw_ref[i, :] = jnp.sum(a, axis=0)
+        gw_ref[i, :] = jnp.sum(a, axis=t.element_axis)
 
 
 @cache
-def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
+def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS, layout: str = "elements"):
     """The forward ``(x [G, d, E], w1 [G, d, K], b1 [G, K], w2 [G, K]) -> (out [G, E],)`` and the backward
     ``(x, g [G, E], w1, b1, w2) -> (g_x [G, d, E], g_w1 [G, nb, d, K], g_b1 [G, nb, K], g_w2 [G, nb, K])``,
     ``E`` a multiple of ``block`` (``nb = E / block`` blocks per group), one program per block."""
     extra = triton_options(interpret, num_warps)
+    t = _tile(layout)
 
     def specs(x, nb):  # a block of elements: of x [G, d, E] and of a [G, E] array
         elems = pl.BlockSpec((None, x.shape[1], block), lambda p: (p // nb, 0, p % nb))
@@ -180,7 +217,7 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
         nb = e // block
         elems, vec = specs(x, nb)
         out = pl.pallas_call(
-            _fwd_kernel,
+            partial(_fwd_kernel, t=t),
             out_shape=jax.ShapeDtypeStruct((groups, e), jnp.float32),
             grid=(groups * nb,),
             in_specs=[elems, *weight_specs(w1, nb)],
@@ -201,7 +238,7 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
         part = pl.BlockSpec((None, None, k), lambda p: (p // nb, p % nb, 0))
         f32 = jnp.float32
         return pl.pallas_call(
-            _bwd_kernel,
+            partial(_bwd_kernel, t=t),
             out_shape=(
                 jax.ShapeDtypeStruct((groups, d, e), f32),
                 jax.ShapeDtypeStruct((groups, nb, d, k), f32),
@@ -220,13 +257,15 @@ def _calls(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS):
 
 
 @cache
-def _dot_call(interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS, form: str = "dot"):
+def _dot_call(
+    interpret: bool, block: int = BLOCK, num_warps: int = NUM_WARPS, form: str = "dot", layout: str = "elements"
+):
     """The "dot" (or "acc") backward ``(x [G, d, E], g [G, E], w1 [G, d, K], b1 [G, K], w2 [G, K]) -> (g_x
     [G, d, E], gw [G, 16, K])``, ``E`` a multiple of ``block``, one program per group looping over its ``E /
     block`` blocks; ``gw``'s rows: ``g_w1`` (``0 .. d-1``), ``g_b1`` (``d``), ``g_w2`` (``d + 1``), then zeros
     ("dot") or unwritten ("acc")."""
     extra = triton_options(interpret, num_warps)
-    kernel = _bwd_dot_kernel if form == "dot" else _bwd_acc_kernel
+    kernel = _bwd_dot_kernel if form == "dot" else partial(_bwd_acc_kernel, t=_tile(layout))
 
     @jax.custom_batching.custom_vmap
     def bwd(x, g, w1, b1, w2):
@@ -285,7 +324,7 @@ def _pack(x, w1, b1, w2, block: int, hidden: int | None = None, blocks: int | No
 def _forward(x, w1, b1, w2, opts):
     interpret, block, num_warps = opts[:3]
     xs, w, e = _pack(x, w1, b1, w2, block)
-    (out,) = _calls(interpret, block, num_warps)[0](xs, *w)
+    (out,) = _calls(interpret, block, num_warps, opts[6])[0](xs, *w)
     return out[0, :e].reshape(x.shape[:-1]).astype(jnp.result_type(x, w1))
 
 
@@ -306,7 +345,7 @@ def _relu_mlp_bwd(opts, res, g):
     k = w1.shape[1]
     xs, w, e = _pack(x, w1, b1, w2, block)
     gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(1, -1), ((0, 0), (0, xs.shape[-1] - e)))
-    g_x, g_w1, g_b1, g_w2 = _calls(interpret, block, num_warps)[1](xs, gs, *w)
+    g_x, g_w1, g_b1, g_w2 = _calls(interpret, block, num_warps, opts[6])[1](xs, gs, *w)
     g_x = g_x[0, :, :e].T.reshape(x.shape).astype(x.dtype)
     return (
         g_x,
@@ -319,13 +358,13 @@ def _relu_mlp_bwd(opts, res, g):
 def _relu_mlp_bwd_dot(opts, res, g):
     x, w1, b1, w2 = res
     d, k = w1.shape
-    interpret, block, num_warps, form, blocks, acc_block = opts
+    interpret, block, num_warps, form, blocks, acc_block, layout = opts
     if form == "acc":  # its loop steps over acc_block elements; a group spans as many elements as "dot"'s
         blocks, block = max(1, blocks * block // acc_block), acc_block
     xs, w, e = _pack(x, w1, b1, w2, block, hidden=max(_ROWS, pow2(k)), blocks=blocks)
     groups, _, ep = xs.shape
     gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(-1), (0, groups * ep - e)).reshape(groups, ep)
-    g_x, gw = _dot_call(interpret, block, num_warps, form)(xs, gs, *w)
+    g_x, gw = _dot_call(interpret, block, num_warps, form, layout)(xs, gs, *w)
     gw = gw[:, : d + 2]  # "acc" leaves the rows past d + 1 unwritten
     g_x = g_x.transpose(1, 0, 2).reshape(d, -1)[:, :e].T.reshape(x.shape).astype(x.dtype)
     gw = gw.sum(0)  # over the groups: [16, K]
@@ -346,6 +385,7 @@ def relu_mlp_pallas(
     weight_grads: str = "sum",
     blocks: int = BLOCKS,
     acc_block: int = ACC_BLOCK,
+    layout: str = "elements",
 ) -> jax.Array:
     """``attention.relu_mlp`` (``[..., d] -> [...]``) as a Pallas kernel per pass; same values up to float
     rounding, computed in float32.
@@ -365,6 +405,10 @@ def relu_mlp_pallas(
         positive integer).
       acc_block: for "acc", the elements one step of the backward's loop adds (its accumulators' height), a power
         of two: ``d + 2`` accumulators ``[acc_block, K]`` live in registers; the forward keeps ``block``.
+      layout: how a block's tile of elements by hidden units is laid out (``LAYOUTS``): "elements" (``[block,
+        K]``, the default) or "hidden" (``[K, block]``, for the forward and the "sum" and "acc" backwards; an
+        experiment, not yet compiled by Triton or timed: with the elements last, Triton's threads run along them
+        and the sums over the hidden units need no exchange between threads). The same values.
 
     Raises:
       ValueError: if the shapes do not fit together, ``block`` is not a power of two, ``weight_grads`` is not
@@ -392,7 +436,12 @@ def relu_mlp_pallas(
             raise ValueError(f"relu_mlp_pallas: blocks must be a positive integer, got {blocks}")
     if weight_grads == "acc" and (acc_block < 1 or acc_block & (acc_block - 1)):
         raise ValueError(f"relu_mlp_pallas: acc_block must be a power of two, got {acc_block}")
+    if layout not in LAYOUTS or (layout == "hidden" and weight_grads == "dot"):
+        raise ValueError(
+            f"relu_mlp_pallas: layout must be one of {', '.join(map(repr, LAYOUTS))} ('hidden' not with "
+            f"weight_grads='dot'), got {layout!r} with weight_grads={weight_grads!r}"
+        )
     if interpret is None:
         interpret = jax.default_backend() == "cpu"
-    opts = (bool(interpret), int(block), int(num_warps), weight_grads, int(blocks), int(acc_block))
+    opts = (bool(interpret), int(block), int(num_warps), weight_grads, int(blocks), int(acc_block), layout)
     return _relu_mlp(x, w1, b1, w2, opts)

@@ -110,7 +110,9 @@ def main() -> None:
             lambda *a: encoded_pool_reference(*a, precision=precision),
         )
 
-    impls = [("xla", reference(jax.lax.Precision.HIGHEST)), ("xla-default", reference(None))]
+    # The kernels' rows first: on a GPU the XLA forms' compilation (autotuning) can take a call's whole step limit
+    # (no row came back within 70 s on 2026-12-21), and a step cut at its limit should still have the kernels'.
+    impls = []
     if on_gpu or args.interpret:
         for prec in args.precisions:
             for pairs in args.pairs:
@@ -124,6 +126,7 @@ def main() -> None:
                                 lambda *a, kw=kw: encoded_pool(*a, **kw),
                             )
                             impls.append((f"pallas p{pairs} k{blocks} w{warps} s{stages} {prec}", fns))
+    impls += [("xla", reference(jax.lax.Precision.HIGHEST)), ("xla-default", reference(None))]
 
     print(f"{'op':9s} {'impl':34s} {'fwd ms':>8s} {'grad ms':>8s} {'fwd KB/env':>10s} {'grad KB/env':>11s}")
     for op in args.ops:

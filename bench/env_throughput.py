@@ -275,6 +275,10 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage", only=None):
         costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
         rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
         _print(rows[-1])
+        if n > assign_pallas.MAX_N:  # the same solves by the search kernel (untimed on a GPU so far)
+            name, solve = "assignment alone, pallas (the search kernel)", assign_pallas.assignment_cost_pallas
+            rows.append(_assignment_alone("profile", name, costs, solve=lambda c, v: solve(c, v)[1]))
+            _print(rows[-1])
     return rows
 
 
@@ -290,6 +294,11 @@ def _coverage_variants(base) -> dict:
         },
         "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
         "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
+        **(
+            {"assignment_impl='pallas' (the search kernel past n = 64)": {"assignment_impl": "pallas"}}
+            if base.n_agents > assign_pallas.MAX_N
+            else {}
+        ),
     }
 
 

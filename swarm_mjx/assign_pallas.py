@@ -7,8 +7,16 @@ of one ``n x n`` matrix is the body of one Pallas program (``grid=(B,)``): the l
 with the matrix on chip, and no trip ever leaves the device. The JAX version stays the portable path
 (``EnvConfig.assignment_impl`` picks one); both return the same optimum and interchangeable duals.
 
-Algorithm (per program)
------------------------
+Two kernels: for ``n <= MAX_N`` (64) the *on-chip* kernel below does the whole solve with the padded matrix
+on chip. For ``MAX_N < n <= MAX_N_SEARCH`` (512) the *search* kernel (``_search_kernel``): steps 1-3 below
+run in XLA, vectorised over the batch (``assign._sanitize`` and ``assign._presolve``, the JAX version's own
+code), and the kernel runs only step 4, reading each scanned row by a dynamic-slice load, its state ``[N]``
+vectors only (a 512 x 512 block would not fit on chip). Both kernels share step 4 (``_search_free_rows``).
+The search kernel is verified on the CPU only (interpret mode, and lowering to a Triton module): it has never
+been compiled by Triton nor timed, so it is no default (``EnvConfig.assignment_solver``).
+
+Algorithm (per program of the on-chip kernel; the search kernel does step 4)
+----------------------------------------------------------------------------
 The Jonker-Volgenant / Crouse (2016) method, as in ``swarm_mjx.assign``:
 
 1. NaN / +inf entries become ``+M``, -inf ``-M`` with ``M = 2 n (max|finite| + 1)`` (as ``assign._sanitize``).
@@ -31,11 +39,13 @@ the JAX version or scipy, never a different total cost.
 
 Padding
 -------
-``n`` is padded to ``N = max(8, next power of two)`` (Triton block shapes are powers of two); ``n <= 64``
-(``MAX_N``), else ``ValueError``. Pad rows are never searched, pad columns start inside every search tree
+``n`` is padded to ``N = max(8, next power of two)`` (Triton block shapes are powers of two); ``n <= 512``
+(``MAX_N_SEARCH``), else ``ValueError``. Pad rows are never searched, pad columns start inside every search tree
 (never chosen, never free) and are masked out of every reduction; their entries hold the large finite cost
 ``4 M``, so even unmasked they could not win a minimum (in the row reduction rounds, ``+inf``: never a
-minimiser; the NaNs that makes in pad lanes are always selected away by a ``where``).
+minimiser; the NaNs that makes in pad lanes are always selected away by a ``where``). The search kernel
+gets its matrix sanitised and padded in XLA, pad entries ``4 (max|c| + 1)``, pad ``u = v = 0`` and pad
+``col4row = row4col = -1``.
 
 Triton constraints respected (so that ``interpret=False`` can compile on a GPU)
 --------------------------------------------------------------------------------
@@ -56,7 +66,10 @@ the compiled path lowers through Pallas's Triton backend to a Triton module (``l
 needs no GPU; ``test_lowers_to_triton``). Not verified without a GPU: Triton's own compilation of that module
 (layouts for the boolean loop carries and the 2-D axis-0 reductions, the ``(1, N)`` dynamic-slice load), the
 register pressure at ``N = 64`` (a 64 x 64 float32 block is 16 KiB per program), the best ``num_warps``
-(``NUM_WARPS``), and the speed (target: >= 5M solves/s for 30 x 30 at B = 4096).
+(``NUM_WARPS``), and the speed (target: >= 5M solves/s for 30 x 30 at B = 4096). The search kernel (its
+``(N, N)`` block spec only a pointer, every load ``(1, N)`` or ``(N,)``; ``SEARCH_NUM_WARPS`` a guess) is
+in the same state: its results checked in interpret mode, its lowering to a Triton module at ``n = 300``;
+never compiled by Triton, run on a GPU or timed.
 """
 
 from __future__ import annotations
@@ -73,10 +86,13 @@ from jax.experimental import pallas as pl
 from swarm_mjx import assign
 from swarm_mjx.pallas_grid import fold_batch_into_grid, triton_options
 
-__all__ = ["MAX_N", "assignment_cost_pallas"]
+__all__ = ["MAX_N", "MAX_N_SEARCH", "assignment_cost_pallas"]
 
 MAX_N = 64
-NUM_WARPS = 1  # Triton warps per program (32 threads for N = 32 lanes); to be tuned on a GPU
+NUM_WARPS = 1  # Triton warps per program of the on-chip kernel (32 threads for N = 32 lanes); to be tuned on a GPU
+MAX_N_SEARCH = 512  # the search kernel's limit (MAX_N < n <= MAX_N_SEARCH): its vectors are [N], never [N, N]
+SEARCH_NUM_WARPS = 4  # Triton warps per program of the search kernel (N = 128..512 lanes); untimed, a guess;
+# read when a call is traced (a benchmark may set it between traces)
 ROW_GATHERS = ("mask", "load")
 _INF = float("inf")
 
@@ -164,6 +180,20 @@ def _kernel(cost_ref, v_ref, col_ref, v_out_ref, *, n: int, row_gather: str):
     for _ in range(assign._ARR_ROUNDS):
         u0, v0, c4r0, r4c0 = assign._arr_round(c_inf, u0, v0, c4r0, r4c0, take=_gather, rows=real)
 
+    _search_free_rows(u0, v0, c4r0, r4c0, col_ref, v_out_ref, n=n, row_of=row_of)
+
+
+def _search_free_rows(u0, v0, c4r0, r4c0, col_ref, v_out_ref, *, n: int, row_of) -> None:
+    """The shortest-augmenting-path phase of both kernels: ``lax.fori_loop`` over the ``n`` real rows, for each
+    still-free one a ``while_loop`` Dijkstra search over reduced costs ``row_of(i) - u[i] - v`` (``row_of(i)``:
+    row ``i`` of the sanitised, padded cost block as an ``[N]`` vector), the dual update and the path flip;
+    stores the final ``col4row`` and ``v`` in ``col_ref`` / ``v_out_ref``. Pad rows are never searched, pad
+    columns start inside every search tree."""
+    size = u0.shape[0]
+    f32, i32 = jnp.float32, jnp.int32
+    idx = lax.broadcasted_iota(i32, (size,), 0)
+    real = idx < n
+
     def solve_row(cur, carry):
         u, v, col4row, row4col = carry
         is_free = _pick(col4row, idx == cur) < 0
@@ -235,30 +265,75 @@ def _kernel(cost_ref, v_ref, col_ref, v_out_ref, *, n: int, row_gather: str):
     v_out_ref[...] = v
 
 
-@cache
-def _kernel_call(n: int, row_gather: str, interpret: bool):
-    """``(cost [B, N, N], v [B, N]) -> (col4row int32 [B, N], v float32 [B, N])``, one program per matrix.
+def _search_kernel(cost_ref, u_ref, v_ref, c4r_ref, r4c_ref, col_ref, v_out_ref, *, n: int):
+    """The search kernel (``64 < n <= MAX_N_SEARCH``): only the shortest-augmenting-path phase, from the start
+    ``(u, v, col4row, row4col)`` computed in XLA on the sanitised, padded matrix; each scanned row is one
+    dynamic-slice load ``cost_ref[pl.ds(i, 1), :]`` (the ``N x N`` block is never loaded whole)."""
+
+    def row_of(i):
+        return jnp.sum(cost_ref[pl.ds(i, 1), :], axis=0)
+
+    _search_free_rows(u_ref[...], v_ref[...], c4r_ref[...], r4c_ref[...], col_ref, v_out_ref, n=n, row_of=row_of)
+
+
+def _batched_call(kernel, num_warps: int, interpret: bool):
+    """``(cost [B, N, N], *vectors [B, N]) -> (col4row int32 [B, N], v float32 [B, N])``, one program per matrix.
 
     Under ``jax.vmap`` the batch axes are folded into ``B`` (``custom_vmap``) instead of becoming further grid
     axes: one flat grid, whose x axis on CUDA is not limited to 65,535 programs as y and z are."""
-    extra = triton_options(interpret, NUM_WARPS)
+    extra = triton_options(interpret, num_warps)
 
     @jax.custom_batching.custom_vmap
-    def call(c, v):
+    def call(c, *vectors):
         b, size = c.shape[0], c.shape[-1]
         row = pl.BlockSpec((None, size), lambda i: (i, 0))
         return pl.pallas_call(
-            partial(_kernel, n=n, row_gather=row_gather),
+            kernel,
             out_shape=(jax.ShapeDtypeStruct((b, size), jnp.int32), jax.ShapeDtypeStruct((b, size), jnp.float32)),
             grid=(b,),
-            in_specs=[pl.BlockSpec((None, size, size), lambda i: (i, 0, 0)), row],
+            in_specs=[pl.BlockSpec((None, size, size), lambda i: (i, 0, 0))] + [row] * len(vectors),
             out_specs=[row, row],
             interpret=interpret,
             **extra,
-        )(c, v)
+        )(c, *vectors)
 
     call.def_vmap(fold_batch_into_grid(call, 2))
     return call
+
+
+@cache
+def _kernel_call(n: int, row_gather: str, interpret: bool):
+    """The on-chip kernel (``n <= MAX_N``): ``(cost [B, N, N], v [B, N]) -> (col4row, v)``."""
+    return _batched_call(partial(_kernel, n=n, row_gather=row_gather), NUM_WARPS, interpret)
+
+
+@cache
+def _search_call(n: int, num_warps: int, interpret: bool):
+    """The search kernel: ``(cost, u, v, col4row, row4col) -> (col4row, v)``, all padded to ``N``."""
+    return _batched_call(partial(_search_kernel, n=n), num_warps, interpret)
+
+
+def _presolved(cost: jax.Array, v_init: jax.Array | None, size: int) -> tuple[jax.Array, ...]:
+    """The search kernel's inputs, in XLA over the batch: each matrix sanitised (``assign._sanitize``) and
+    presolved (``assign._presolve``: cold, or warm from its ``v_init`` row where that is all finite, then the
+    row reduction rounds), padded to ``size``. Pad columns cost ``4 (max|c| + 1)`` of their matrix (more than
+    any real entry; never read by a search, whose trees hold them from the start), pad rows the same (never
+    searched); pad ``u, v`` are 0, pad ``col4row, row4col`` -1."""
+    n = cost.shape[1]
+
+    def one(c, v):
+        c = assign._sanitize(c)
+        return (c, *assign._presolve(c, v))
+
+    c, u, v, c4r, r4c = jax.vmap(one)(cost, v_init)
+    real = jnp.arange(size) < n
+    pad_cost = 4.0 * (jnp.max(jnp.abs(c), axis=(1, 2)) + 1.0)
+    c = jnp.pad(c, ((0, 0), (0, size - n), (0, size - n)))
+    c = jnp.where(real[:, None] & real[None, :], c, pad_cost[:, None, None])
+    vec = ((0, 0), (0, size - n))
+    u, v = (jnp.pad(x, vec) for x in (u, v))
+    c4r, r4c = (jnp.pad(x, vec, constant_values=-1) for x in (c4r, r4c))
+    return c, u, v, c4r, r4c
 
 
 def assignment_cost_pallas(
@@ -267,13 +342,16 @@ def assignment_cost_pallas(
     """Batched :func:`swarm_mjx.assign.assignment_cost_warm` as one Pallas kernel, one program per matrix.
 
     Args:
-      cost: ``[B, n, n]`` real array, ``1 <= n <= MAX_N`` (64).
+      cost: ``[B, n, n]`` real array, ``1 <= n <= MAX_N_SEARCH`` (512): the on-chip kernel for
+        ``n <= MAX_N`` (64), above it the search kernel (presolve in XLA, the shortest-augmenting-path phase
+        in the kernel; verified on the CPU only, never compiled by Triton or timed).
       v_init: ``[B, n]`` column duals to warm-start from (a previous solve's), or None for cold solves; a
         member whose duals hold any NaN/inf is solved cold.
       interpret: run the kernel in Pallas interpret mode (on any backend); None: on the CPU only
         (``jax.default_backend() == "cpu"``), else compiled (Triton on a GPU).
-      row_gather: how a search trip reads its matrix row: "mask" (one-hot sum over the on-chip matrix) or
-        "load" (dynamic-slice load from the kernel's input ref); same results.
+      row_gather: how a search trip of the on-chip kernel reads its matrix row: "mask" (one-hot sum over the
+        on-chip matrix) or "load" (dynamic-slice load from the kernel's input ref); same results. The search
+        kernel (``n > MAX_N``) always loads.
 
     Returns:
       ``(col_for_row, assigned, duals)``: ``int32[B, n]`` optimal permutations, ``[B, n]``
@@ -282,7 +360,7 @@ def assignment_cost_pallas(
       ``float32[B, n]`` to pass as the next ``v_init`` (interchangeable with the JAX version's).
 
     Raises:
-      ValueError: if ``cost`` is not ``[B, n, n]``, ``n > MAX_N``, ``v_init`` is not ``[B, n]`` or
+      ValueError: if ``cost`` is not ``[B, n, n]``, ``n > MAX_N_SEARCH``, ``v_init`` is not ``[B, n]`` or
         ``row_gather`` is unknown.
     """
     cost = jnp.asarray(cost)
@@ -290,8 +368,11 @@ def assignment_cost_pallas(
     if len(shape) != 3 or shape[1] != shape[2]:
         raise ValueError(f"assignment_cost_pallas expects a cost batch of shape [B, n, n]; got shape {shape}")
     b, n = shape[0], shape[1]
-    if n > MAX_N:
-        raise ValueError(f"assignment_cost_pallas supports n <= MAX_N = {MAX_N}; got n = {n}")
+    if n > MAX_N_SEARCH:
+        raise ValueError(
+            f"assignment_cost_pallas supports n <= MAX_N_SEARCH = {MAX_N_SEARCH} (the on-chip kernel n <= MAX_N = "
+            f"{MAX_N}, the search kernel above it); got n = {n}"
+        )
     if row_gather not in ROW_GATHERS:
         raise ValueError(f"row_gather must be one of {', '.join(map(repr, ROW_GATHERS))}, got {row_gather!r}")
     if v_init is not None and tuple(np.shape(v_init)) != (b, n):
@@ -301,15 +382,14 @@ def assignment_cost_pallas(
     if interpret is None:
         interpret = jax.default_backend() == "cpu"
     size = padded_size(n)
-    pad = ((0, 0), (0, size - n), (0, size - n))
-    c = jnp.pad(lax.stop_gradient(cost).astype(jnp.float32), pad)
-    v = (
-        jnp.full((b, n), jnp.nan, jnp.float32)
-        if v_init is None
-        else lax.stop_gradient(jnp.asarray(v_init, jnp.float32))
-    )
-    v = jnp.pad(v, ((0, 0), (0, size - n)))
-    col, v_out = _kernel_call(n, row_gather, interpret)(c, v)
+    c = lax.stop_gradient(cost).astype(jnp.float32)
+    v = None if v_init is None else lax.stop_gradient(jnp.asarray(v_init, jnp.float32))
+    if n > MAX_N:
+        col, v_out = _search_call(n, SEARCH_NUM_WARPS, interpret)(*_presolved(c, v, size))
+    else:
+        v = jnp.full((b, n), jnp.nan, jnp.float32) if v is None else v
+        pad = ((0, 0), (0, size - n))
+        col, v_out = _kernel_call(n, row_gather, interpret)(jnp.pad(c, (*pad, (0, size - n))), jnp.pad(v, pad))
     col = col[:, :n]
     assigned = jnp.take_along_axis(cost, col[:, :, None], axis=2)[:, :, 0]
     return col, assigned, v_out[:, :n]

@@ -99,10 +99,12 @@ class EnvConfig:
     The same optimum in fewer solver steps (``swarm_mjx.assign.assignment_cost_warm``)."""
     assignment_impl: str = "auto"
     """The optimal assignment's solver: 'jax' (``swarm_mjx.assign``, a ``lax.while_loop``; portable) or
-    'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 64; Pallas interpret
-    mode where the default backend is the CPU). The same optimum either way; ``assignment_unroll`` applies
-    to 'jax' only. 'auto' (default; ``EnvConfig.assignment_solver``): 'pallas' where JAX runs on one GPU and
-    n <= 64, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one process) the env stepped at
+    'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 512: the whole solve on
+    chip for n <= 64, above that a presolve in XLA and the search kernel, verified on the CPU only, never
+    compiled by Triton or timed; Pallas interpret mode where the default backend is the CPU). The same
+    optimum either way; ``assignment_unroll`` applies to 'jax' only. 'auto' (default;
+    ``EnvConfig.assignment_solver``): 'pallas' where JAX runs on one GPU and n <= 64 (the timed kernel), else
+    'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one process) the env stepped at
     1.815M env steps/s with 'pallas' against 0.779M with 'jax' (docs/BENCHMARKS.md); over several GPUs the
     kernel's custom call is not partitioned by GSPMD (not measured), and on the CPU it only interprets."""
 
@@ -141,8 +143,9 @@ class EnvConfig:
 
     def assignment_solver(self, n: int, backend: str | None = None) -> str:
         """``assignment_impl`` with 'auto' resolved for an ``n x n`` assignment on ``backend`` (default: the one
-        JAX runs on now): 'pallas' on a GPU when JAX sees one device and ``n <= assign_pallas.MAX_N``, else
-        'jax'."""
+        JAX runs on now): 'pallas' on a GPU when JAX sees one device and ``n <= assign_pallas.MAX_N`` (64), else
+        'jax'. An explicit 'pallas' holds up to ``assign_pallas.MAX_N_SEARCH`` (512; the untimed search kernel
+        past 64), beyond which the solve raises ValueError at trace time."""
         if self.assignment_impl != "auto":
             return self.assignment_impl
         return "pallas" if one_gpu(backend) and n <= assign_pallas.MAX_N else "jax"

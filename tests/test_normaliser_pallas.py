@@ -179,7 +179,7 @@ def test_fused_kernel_refuses_what_it_cannot_serve() -> None:
     from swarm_mjx.learners.ppo import GNNConfig
     from swarm_mjx.nn import make_network
 
-    valid = "xla, pallas, pallas-dot, pallas-acc, fused"
+    valid = "xla, pallas, pallas-dot, pallas-acc, pallas-acc-hidden, fused"
     with pytest.raises(ValueError, match=f"unknown normaliser_kernel 'triton'; valid: {valid}"):
         make_network("sparse", normaliser_kernel="triton")
     with pytest.raises(ValueError, match="unknown entity_kernel 'fused'; valid: xla, pallas"):

@@ -190,6 +190,17 @@ def test_search_kernel_matches_scipy_cold(n):
         _check_batch(batch, _solve(batch))
 
 
+def test_search_kernel_at_coverage_300():
+    """At the scaling suite's n = 300 (padded to 512): Euclidean costs as the env's, cold, then warm from its own
+    duals after the agents moved a little; scipy's optimum both times."""
+    rng = np.random.default_rng(300)
+    costs = _distance_cost(rng, 300, (2,))
+    cold = _solve(costs)
+    _check_batch(costs, cold)
+    moved = (costs + rng.normal(0, 0.01, costs.shape)).astype(np.float32)
+    _check_batch(moved, _solve(moved, cold[2]))
+
+
 def test_search_kernel_warm_starts():
     """Warm from the JAX version's duals and from its own, cold where a member's duals hold a NaN: the same
     optimum, and its duals warm-start the JAX version; a member's result does not depend on its batch."""

@@ -43,11 +43,14 @@ __all__ = [
 
 ATTENTIONS: tuple[str, ...] = ("dense", "sparsemax", "sparse")
 POOLS: tuple[str, ...] = ("sum", "mean")
-_WEIGHT_GRADS = {"pallas": "sum", "pallas-dot": "dot", "pallas-acc": "acc", "pallas-acc-hidden": "acc"}
-"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``weight_grads``."""
-_LAYOUTS = {"pallas-acc-hidden": "hidden"}
-"""``ScalarMLP.kernel`` -> ``relu_mlp_pallas``'s ``layout`` where it is not "elements"."""
-KERNELS: tuple[str, ...] = ("xla", *_WEIGHT_GRADS, "fused")
+_PALLAS_MLPS = {
+    "pallas": {"weight_grads": "sum"},
+    "pallas-dot": {"weight_grads": "dot"},
+    "pallas-acc": {"weight_grads": "acc"},
+    "pallas-acc-hidden": {"weight_grads": "acc", "layout": "hidden"},
+}
+"""``ScalarMLP.kernel`` -> the ``relu_mlp_pallas`` options it names."""
+KERNELS: tuple[str, ...] = ("xla", *_PALLAS_MLPS, "fused")
 """How the adaptive normaliser runs: its MLPs in jnp ("xla"), each MLP a Pallas kernel ("pallas",
 ``mlp_pallas``; "pallas-dot": the same kernels with the backward's weight gradients as ``tl.dot``s accumulated
 per group, ``weight_grads="dot"``; "pallas-acc": summed elementwise over a group and reduced once,
@@ -196,15 +199,14 @@ class ScalarMLP(nn.Module):
         # The output as a sum over the hidden layer: one reduction, which a backend may fuse without writing
         # the [..., hidden] activations to memory (XLA's CPU backend does not). remat: the same function with
         # the hand-written recomputing backward; otherwise autodiff's, which stores the hidden layer.
-        if self.kernel in _WEIGHT_GRADS:
+        if self.kernel in _PALLAS_MLPS:
             from swarm_mjx.nn.mlp_pallas import relu_mlp_pallas  # noqa: PLC0415 -- Pallas only where asked for
 
-            layout = _LAYOUTS.get(self.kernel, "elements")
-            mlp = functools.partial(relu_mlp_pallas, weight_grads=_WEIGHT_GRADS[self.kernel], layout=layout)
+            mlp = functools.partial(relu_mlp_pallas, **_PALLAS_MLPS[self.kernel])
         elif self.kernel == "xla":
             mlp = relu_mlp if self.remat else _relu_mlp
         else:
-            valid = ", ".join(repr(k) for k in ("xla", *_WEIGHT_GRADS))
+            valid = ", ".join(repr(k) for k in ("xla", *_PALLAS_MLPS))
             raise ValueError(f"ScalarMLP.kernel must be one of {valid}, got {self.kernel!r}")
         out = mlp(x, w.w1, w.b1, w.w2) + w.b2
         if w.skip is not None:

@@ -171,7 +171,7 @@ def _bwd_dot_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, blo
     gw_ref[...] = jax.lax.fori_loop(0, x_ref.shape[-1] // block, step, jnp.zeros((_ROWS, k), jnp.float32))
 
 
-def _bwd_acc_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int, t: _Tile = _ELEMENT_MAJOR):
+def _bwd_acc_kernel(x_ref, g_ref, w1_ref, b1_ref, w2_ref, gx_ref, gw_ref, *, block: int, t: _Tile):
     """One group, as ``_bwd_dot_kernel`` but the weight gradients summed elementwise: ``d + 2`` accumulators
     (``t`` tiles of ``block`` elements) carried over the group's blocks (each thread adds its own entries, no
     exchange between threads), reduced along the element axis once at the end into ``gw``'s rows ``0 .. d+1``
@@ -322,9 +322,9 @@ def _pack(x, w1, b1, w2, block: int, hidden: int | None = None, blocks: int | No
 
 
 def _forward(x, w1, b1, w2, opts):
-    interpret, block, num_warps = opts[:3]
+    interpret, block, num_warps, *_, layout = opts
     xs, w, e = _pack(x, w1, b1, w2, block)
-    (out,) = _calls(interpret, block, num_warps, opts[6])[0](xs, *w)
+    (out,) = _calls(interpret, block, num_warps, layout)[0](xs, *w)
     return out[0, :e].reshape(x.shape[:-1]).astype(jnp.result_type(x, w1))
 
 
@@ -338,14 +338,14 @@ def _relu_mlp_fwd(x, w1, b1, w2, opts):
 
 
 def _relu_mlp_bwd(opts, res, g):
-    interpret, block, num_warps, weight_grads = opts[:4]
+    interpret, block, num_warps, weight_grads, *_, layout = opts
     if weight_grads in ("dot", "acc"):
         return _relu_mlp_bwd_dot(opts, res, g)
     x, w1, b1, w2 = res
     k = w1.shape[1]
     xs, w, e = _pack(x, w1, b1, w2, block)
     gs = jnp.pad(jnp.asarray(g, jnp.float32).reshape(1, -1), ((0, 0), (0, xs.shape[-1] - e)))
-    g_x, g_w1, g_b1, g_w2 = _calls(interpret, block, num_warps, opts[6])[1](xs, gs, *w)
+    g_x, g_w1, g_b1, g_w2 = _calls(interpret, block, num_warps, layout)[1](xs, gs, *w)
     g_x = g_x[0, :, :e].T.reshape(x.shape).astype(x.dtype)
     return (
         g_x,

@@ -15,7 +15,9 @@ every 320 training episodes) and, once finished, ``eval.json``. ``unpack`` puts 
 
 The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``) and kept only on the machine
 that unpacks, as is a finished run's ``params.npz`` (its parameters alone, a third of that, written by ``unpack``:
-what a curriculum run starts from and a call carries); everything else in ``results/`` is small and committed,
+what a curriculum run starts from and a call carries; ``keep_sources`` re-includes those of finished curriculum
+sources in ``results/.gitignore``, for only what is committed reaches another checkout); everything else in
+``results/`` is small and committed,
 and ``progress``, ``finished``, the status and the report read ``progress.json`` where the checkpoint is absent
 (a clean clone). A GPU call therefore sees only the checkpoints it is given: it names ``carry_paths``' paths
 (``train/campaign.py --carry``) in its carry list. ``train`` never restarts a run whose checkpoint did not
@@ -208,6 +210,41 @@ def source_finished(source: Path, name: str, by_name: dict[str, Entry]) -> bool:
     ``by_name`` has one, else (a run of another manifest) once evaluated (``eval.json``)."""
     known = by_name.get(name)
     return finished(source, known) if known else (source / "eval.json").is_file()
+
+
+SOURCES_IGNORE = ".gitignore"
+"""``results/.gitignore``, written by ``keep_sources``: it re-includes the ``params.npz`` of every finished curriculum
+source, which the top-level ``.gitignore`` ignores with the other runs' (about 1 MB a seed)."""
+
+
+def keep_sources(manifests: list[list[Entry]], results: Path) -> list[Path]:
+    """Make the parameters of every finished curriculum source of ``manifests`` committable: (re)write
+    ``results/.gitignore`` re-including each such ``<source>/params.npz`` that ``results`` holds, writing it from
+    the run's checkpoint where only that is here. Only what is committed reaches a later session's checkout; a
+    source whose parameters stayed on one machine strands its curriculum runs in every other. Returns the files
+    re-included, sorted. Every other run's parameters stay ignored (about 1 MB a seed, they would grow the
+    repository by a few hundred MB over the grid)."""
+    kept = set()
+    for entries in manifests:
+        by_name = {e.name: e for e in entries}
+        for source in sorted({e.source for e in entries if e.source is not None}):
+            folder = results / source
+            if not source_finished(folder, source, by_name):
+                continue
+            if not (folder / runs.PARAMS).is_file() and (folder / runs.PORTABLE).is_file():
+                runs.save_params_only(folder / runs.PORTABLE, folder / runs.PARAMS)
+            if (folder / runs.PARAMS).is_file():
+                kept.add(folder / runs.PARAMS)
+    lines = [
+        "# written by swarm_mjx.campaign.keep_sources: the parameters of finished curriculum sources, committed so",
+        "# that their curriculum runs can start in any checkout (the other runs' params.npz stay ignored)",
+        *(f"!/{p.relative_to(results).as_posix()}" for p in sorted(kept)),
+    ]
+    results.mkdir(parents=True, exist_ok=True)
+    tmp = results / (SOURCES_IGNORE + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(results / SOURCES_IGNORE)  # atomic
+    return sorted(kept)
 
 
 def status_lines(entries: list[Entry], results: Path) -> list[str]:

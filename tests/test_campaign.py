@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import shutil
+import subprocess
 import tarfile
 from pathlib import Path
 from typing import NamedTuple
@@ -301,6 +303,41 @@ def test_train_starts_a_curriculum_run_from_its_sources_parameters_alone(tmp_pat
         campaign.train([short, sparse_cur], 300, results, tmp_path / "lease")
     ((cfg, resume),) = seen
     assert cfg.run.init_from == results / short.name and cfg.env.n_agents == 3 and resume is None
+
+
+def test_keep_sources_re_includes_only_finished_sources_parameters(tmp_path):
+    """Only committed files reach a later session's checkout: ``keep_sources`` re-includes (in ``results/
+    .gitignore``) the parameters of finished curriculum sources, written from the checkpoint where needed, and
+    no other run's; git reads the file as such."""
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    results = tmp_path / "results"
+    _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # a finished source
+    _fake_run(results / dense.name, 1)  # a source, unfinished
+    _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)  # finished, no source
+    runs.save_params_only(results / sparse_cur.name / runs.PORTABLE, results / sparse_cur.name / runs.PARAMS)
+    kept = campaign.keep_sources([[short, dense, sparse_cur, dense_cur]], results)
+    assert kept == [results / short.name / runs.PARAMS] and kept[0].is_file()
+    assert not (results / dense.name / runs.PARAMS).exists()
+    rules = [x for x in (results / campaign.SOURCES_IGNORE).read_text().splitlines() if not x.startswith("#")]
+    assert rules == [f"!/{short.name}/{runs.PARAMS}"]
+    if shutil.which("git") is None:
+        return
+    (tmp_path / ".gitignore").write_text("results/*/params.npz\n")  # as the repository's own
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    ignored = subprocess.run(
+        [
+            "git",
+            "-C",
+            str(tmp_path),
+            "check-ignore",
+            f"results/{short.name}/{runs.PARAMS}",
+            f"results/{sparse_cur.name}/{runs.PARAMS}",
+        ],
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    assert ignored == [f"results/{sparse_cur.name}/{runs.PARAMS}"]
+    assert campaign.keep_sources([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
 
 
 def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):

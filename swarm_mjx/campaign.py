@@ -471,6 +471,33 @@ def _write_part(work: Path, names: list[str], call: dict, path: Path) -> Path:
 
 
 # ----- back on the CPU ------------------------------------------------------------------------------
+ARCHIVE = "archive"
+"""``results/archive/<run>-<UTC time>/``: a run's folder that ``rerun`` moved aside (the report and the status read
+only ``results/<run>/``)."""
+
+
+def rerun(names: list[str], results: Path, entries: list[Entry]) -> list[Path]:
+    """Move each run ``names`` of ``entries`` aside to ``results/archive/<run>-<UTC time>/`` so that the next
+    ``train`` call trains it again from scratch: for a finished curriculum source whose parameters no machine has
+    any more (they were not committed), which strands its curriculum runs. Returns the archive folders.
+    ValueError naming a run the manifest does not have or ``results`` does not hold, before anything moves."""
+    known = {e.name for e in entries}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"rerun: not runs of the manifest: {unknown}")
+    missing = [n for n in names if not (results / n).is_dir()]
+    if missing:
+        raise ValueError(f"rerun: no folder in {results} for {missing}")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    moved = []
+    for name in names:
+        dst = results / ARCHIVE / f"{name}-{stamp}"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(results / name, dst)
+        moved.append(dst)
+    return moved
+
+
 def unpack(bundle: Path, results: Path) -> list[str]:
     """Update ``results/`` from a bundle: each run's files where the bundle is at least as far on as
     ``results/`` (an older bundle never rolls a run back; ``results/`` without the checkpoint counts by its

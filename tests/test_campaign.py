@@ -340,6 +340,22 @@ def test_keep_sources_re_includes_only_finished_sources_parameters(tmp_path):
     assert campaign.keep_sources([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
 
 
+def test_rerun_moves_a_run_aside_so_it_trains_again(tmp_path):
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    entries, results = [short, dense, sparse_cur, dense_cur], tmp_path / "results"
+    _fake_run(results / short.name, short.cfg.learner.num_updates, checkpoint=False, evaluated=True)
+    with pytest.raises(ValueError, match=r"not runs of the manifest: \['coverage-9-sparse'\]"):
+        campaign.rerun([short.name, "coverage-9-sparse"], results, entries)
+    with pytest.raises(ValueError, match=f"no folder in {results} for \\['{dense.name}'\\]"):
+        campaign.rerun([short.name, dense.name], results, entries)
+    assert (results / short.name).is_dir()  # nothing moved on an error
+    assert campaign.finished(results / short.name, short)
+    (archived,) = campaign.rerun([short.name], results, entries)
+    assert archived.parent == results / campaign.ARCHIVE and archived.name.startswith(short.name + "-")
+    assert (archived / "eval.json").is_file() and not (results / short.name).exists()
+    assert campaign.status_lines(entries, results)[0].startswith(f"todo  {short.name}")
+
+
 def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):
     short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
     results = tmp_path / "results"

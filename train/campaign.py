@@ -4,6 +4,7 @@ python train/campaign.py --carry --manifest train/campaign-ladder.json     # on 
 python train/campaign.py --budget 540 --manifest train/campaign-ladder.json --bundle-out $OUT   # on the GPU
 python train/campaign.py --unpack bundle-20261215T220000Z.tar.gz                              # on the CPU
 python train/campaign.py --status --manifest train/campaign.json                              # what is left
+python train/campaign.py --rerun coverage-3-sparse --manifest train/campaign-ladder.json   # train it again
 python train/campaign.py --report                              # figures and tables into docs/results/campaign/
 python train/campaign.py --report --versus 64         # and each soccer run against random and scripted play
 
@@ -16,6 +17,8 @@ committed stays on the machine that unpacks, and a later session's checkout lack
 keeps its counters. The GPU call sees only the checkpoints it carries: --carry prints them, one path a line (in
 the order the call takes the runs, at most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the
 wheels), and the GPU call names them in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
+--rerun moves runs' folders to results/archive/ so that the next call trains them from scratch: for a finished
+curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
 See swarm_mjx/campaign.py.
 """
 
@@ -38,6 +41,12 @@ def main(argv=None) -> int:
     what.add_argument("--report", action="store_true", help="figures and tables from --results into --report-out")
     what.add_argument("--status", action="store_true", help="each run of --manifest: done or not, env steps")
     what.add_argument("--carry", action="store_true", help="the checkpoints the next --budget call needs, a line each")
+    what.add_argument(
+        "--rerun",
+        nargs="+",
+        metavar="RUN",
+        help="runs of --manifest to train again from scratch: their folders move to results/archive/",
+    )
     p.add_argument("--manifest", type=Path, default=HERE / "campaign.json", help="the grid (JSON)")
     p.add_argument("--results", type=Path, default=Path("results"), help="one folder per run (committed)")
     p.add_argument(
@@ -68,6 +77,9 @@ def main(argv=None) -> int:
                 written += campaign.versus_report(args.results, args.report_out, args.versus)
             for path in written:
                 print(f"wrote {path}")
+        elif args.rerun:
+            for folder in campaign.rerun(args.rerun, args.results, campaign.load_manifest(args.manifest)):
+                print(f"moved to {folder}; the next --budget call trains it from scratch", flush=True)
         elif args.carry:
             limit = int(args.carry_limit_mib * 2**20)
             for path in campaign.carry_paths(campaign.load_manifest(args.manifest), args.results, limit):

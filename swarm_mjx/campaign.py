@@ -13,13 +13,13 @@ per run its portable checkpoint, ``config.json``, ``metrics.jsonl``, ``eval.json
 every 320 training episodes) and, once finished, ``eval.json``. ``unpack`` puts those into ``results/`` with
 ``progress.json`` (the checkpoint's counters, written from it); the next call continues from there.
 
-The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``) and kept only on the machine
-that unpacks, as is a finished run's ``params.npz`` (its parameters alone, a third of that, written by ``unpack``:
-what a curriculum run starts from and a call carries; ``keep_sources`` re-includes those of finished curriculum
-sources in ``results/.gitignore``, for only what is committed reaches another checkout); everything else in
-``results/`` is small and committed,
-and ``progress``, ``finished``, the status and the report read ``progress.json`` where the checkpoint is absent
-(a clean clone). A GPU call therefore sees only the checkpoints it is given: it names ``carry_paths``' paths
+The checkpoints (about 3 MB per seed) are git-ignored (``results/*/portable.npz``), as is a finished run's
+``params.npz`` (its parameters alone, a third of that, written by ``unpack``: what a curriculum run starts from
+and a call carries), but for what a later call needs: ``keep_needed`` re-includes in ``results/.gitignore`` the
+parameters of finished curriculum sources and the checkpoints of unfinished runs, for only what is committed
+reaches another checkout. Everything else in ``results/`` is small and committed, and ``progress``,
+``finished``, the status and the report read ``progress.json`` where the checkpoint is absent (a clean clone).
+A GPU call therefore sees only the checkpoints it is given: it names ``carry_paths``' paths
 (``train/campaign.py --carry``) in its carry list. ``train`` never restarts a run whose checkpoint did not
 travel (it skips it, naming the path to carry) and a curriculum run whose finished source's parameters are not
 there waits; a finished run needs none. The manifest is JSON::
@@ -212,18 +212,23 @@ def source_finished(source: Path, name: str, by_name: dict[str, Entry]) -> bool:
     return finished(source, known) if known else (source / "eval.json").is_file()
 
 
-SOURCES_IGNORE = ".gitignore"
-"""``results/.gitignore``, written by ``keep_sources``: it re-includes the ``params.npz`` of every finished curriculum
-source, which the top-level ``.gitignore`` ignores with the other runs' (about 1 MB a seed)."""
+KEEP_IGNORE = ".gitignore"
+"""``results/.gitignore``, written by ``keep_needed``: it re-includes the files a later call needs that the
+top-level ``.gitignore`` ignores with the rest of the checkpoints."""
 
 
-def keep_sources(manifests: list[list[Entry]], results: Path) -> list[Path]:
-    """Make the parameters of every finished curriculum source of ``manifests`` committable: (re)write
-    ``results/.gitignore`` re-including each such ``<source>/params.npz`` that ``results`` holds, writing it from
-    the run's checkpoint where only that is here. Only what is committed reaches a later session's checkout; a
-    source whose parameters stayed on one machine strands its curriculum runs in every other. Returns the files
-    re-included, sorted. Every other run's parameters stay ignored (about 1 MB a seed, they would grow the
-    repository by a few hundred MB over the grid)."""
+def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
+    """Make what a later call of ``manifests`` needs committable, for only what is committed reaches a later
+    session's checkout: (re)write ``results/.gitignore`` re-including
+
+    - the parameters alone (``params.npz``) of every finished curriculum source, written from its checkpoint where
+      only that is here (about 1 MB a seed): without them its curriculum runs are stranded in every other checkout;
+    - the checkpoint (``portable.npz``, about 3 MB a seed) of every unfinished run that has one: without it the
+      run cannot continue in another checkout (``train`` never restarts it).
+
+    Returns the files re-included, sorted. Every other run's ``params.npz`` and ``portable.npz`` stay ignored (they
+    would grow the repository by a few hundred MB over the grid); a checkpoint committed while its run was
+    unfinished stays tracked, at its last committed version, until ``git rm --cached``."""
     kept = set()
     for entries in manifests:
         by_name = {e.name: e for e in entries}
@@ -235,15 +240,19 @@ def keep_sources(manifests: list[list[Entry]], results: Path) -> list[Path]:
                 runs.save_params_only(folder / runs.PORTABLE, folder / runs.PARAMS)
             if (folder / runs.PARAMS).is_file():
                 kept.add(folder / runs.PARAMS)
+        for e in entries:
+            folder = results / e.name
+            if (folder / runs.PORTABLE).is_file() and not finished(folder, e):
+                kept.add(folder / runs.PORTABLE)
     lines = [
-        "# written by swarm_mjx.campaign.keep_sources: the parameters of finished curriculum sources, committed so",
-        "# that their curriculum runs can start in any checkout (the other runs' params.npz stay ignored)",
+        "# written by swarm_mjx.campaign.keep_needed (train/campaign.py --unpack): what a later call needs, committed",
+        "# so that any checkout can go on: finished curriculum sources' parameters, unfinished runs' checkpoints",
         *(f"!/{p.relative_to(results).as_posix()}" for p in sorted(kept)),
     ]
     results.mkdir(parents=True, exist_ok=True)
-    tmp = results / (SOURCES_IGNORE + ".tmp")
+    tmp = results / (KEEP_IGNORE + ".tmp")
     tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(results / SOURCES_IGNORE)  # atomic
+    tmp.replace(results / KEEP_IGNORE)  # atomic
     return sorted(kept)
 
 

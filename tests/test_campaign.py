@@ -305,24 +305,25 @@ def test_train_starts_a_curriculum_run_from_its_sources_parameters_alone(tmp_pat
     assert cfg.run.init_from == results / short.name and cfg.env.n_agents == 3 and resume is None
 
 
-def test_keep_sources_re_includes_only_finished_sources_parameters(tmp_path):
-    """Only committed files reach a later session's checkout: ``keep_sources`` re-includes (in ``results/
-    .gitignore``) the parameters of finished curriculum sources, written from the checkpoint where needed, and
-    no other run's; git reads the file as such."""
+def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(tmp_path):
+    """Only committed files reach a later session's checkout: ``keep_needed`` re-includes (in ``results/
+    .gitignore``) the parameters of finished curriculum sources, written from the checkpoint where needed, and the
+    checkpoints of unfinished runs, nothing else; git reads the file as such."""
     short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
     results = tmp_path / "results"
     _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # a finished source
     _fake_run(results / dense.name, 1)  # a source, unfinished
     _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)  # finished, no source
     runs.save_params_only(results / sparse_cur.name / runs.PORTABLE, results / sparse_cur.name / runs.PARAMS)
-    kept = campaign.keep_sources([[short, dense, sparse_cur, dense_cur]], results)
-    assert kept == [results / short.name / runs.PARAMS] and kept[0].is_file()
-    assert not (results / dense.name / runs.PARAMS).exists()
-    rules = [x for x in (results / campaign.SOURCES_IGNORE).read_text().splitlines() if not x.startswith("#")]
-    assert rules == [f"!/{short.name}/{runs.PARAMS}"]
+    kept = campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results)
+    # The finished source's parameters (written from its checkpoint) and the unfinished run's checkpoint.
+    assert kept == [results / dense.name / runs.PORTABLE, results / short.name / runs.PARAMS]
+    assert kept[1].is_file() and not (results / dense.name / runs.PARAMS).exists()
+    rules = [x for x in (results / campaign.KEEP_IGNORE).read_text().splitlines() if not x.startswith("#")]
+    assert rules == [f"!/{dense.name}/{runs.PORTABLE}", f"!/{short.name}/{runs.PARAMS}"]
     if shutil.which("git") is None:
         return
-    (tmp_path / ".gitignore").write_text("results/*/params.npz\n")  # as the repository's own
+    (tmp_path / ".gitignore").write_text("results/*/portable.npz\nresults/*/params.npz\n")  # as the repository's
     subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
     ignored = subprocess.run(
         [
@@ -331,13 +332,15 @@ def test_keep_sources_re_includes_only_finished_sources_parameters(tmp_path):
             str(tmp_path),
             "check-ignore",
             f"results/{short.name}/{runs.PARAMS}",
+            f"results/{dense.name}/{runs.PORTABLE}",
             f"results/{sparse_cur.name}/{runs.PARAMS}",
+            f"results/{sparse_cur.name}/{runs.PORTABLE}",
         ],
         capture_output=True,
         text=True,
     ).stdout.split()
-    assert ignored == [f"results/{sparse_cur.name}/{runs.PARAMS}"]
-    assert campaign.keep_sources([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
+    assert ignored == [f"results/{sparse_cur.name}/{runs.PARAMS}", f"results/{sparse_cur.name}/{runs.PORTABLE}"]
+    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
 
 
 def test_rerun_moves_a_run_aside_so_it_trains_again(tmp_path):

@@ -10,13 +10,14 @@ python train/campaign.py --report --versus 64         # and each soccer run agai
 
 A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
 wall clock and writes its bundles (at most 16 MiB each) into --bundle-out; --unpack puts them into results/,
-from where the next --budget call continues. Commit results/ but for the checkpoints (results/*/portable.npz,
-git-ignored: about 3 MB a seed) and a finished run's parameters alone (results/*/params.npz, about 1 MB a seed,
-git-ignored but for those of curriculum sources, which --unpack re-includes in results/.gitignore: what is not
-committed stays on the machine that unpacks, and a later session's checkout lacks it); each run's progress.json
-keeps its counters. The GPU call sees only the checkpoints it carries: --carry prints them, one path a line (in
-the order the call takes the runs, at most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the
-wheels), and the GPU call names them in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
+from where the next --budget call continues. Commit results/. The checkpoints (results/*/portable.npz, about
+3 MB a seed) and a finished run's parameters alone (results/*/params.npz, about 1 MB a seed) are git-ignored but
+for what a later call needs, which --unpack re-includes in results/.gitignore: the parameters of finished
+curriculum sources and the checkpoints of unfinished runs (what is not committed stays on the machine that
+unpacks, and a later session's checkout lacks it); each run's progress.json keeps its counters. The GPU call sees
+only the checkpoints it carries: --carry prints them, one path a line (in the order the call takes the runs, at
+most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels), and the GPU call names them
+in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
 --rerun moves runs' folders to results/archive/ so that the next call trains them from scratch: for a finished
 curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
 See swarm_mjx/campaign.py.
@@ -69,8 +70,8 @@ def main(argv=None) -> int:
             for bundle in args.unpack:
                 campaign.unpack(bundle, args.results)
             manifests = [campaign.load_manifest(m) for m in sorted(HERE.glob("campaign*.json"))]
-            for path in campaign.keep_sources(manifests, args.results):
-                print(f"commit {path} (a curriculum source's parameters)", flush=True)
+            for path in campaign.keep_needed(manifests, args.results):
+                print(f"commit {path}: a later call needs it", flush=True)
         elif args.report:
             written = campaign.report(args.results, args.report_out)
             if args.versus is not None:

@@ -11,6 +11,8 @@
 #           sparse: fast-pallas beside fast-pallas-acc (the default as committed), fast-pallas-acc-hidden,
 #           fast-pallas-acc-entity and fast-pallas-acc-bf16;
 #           dense: fast beside fast-entity; soccer-20 sparse fast-pallas beside fast-pallas-acc; phi alone.
+#   PART=combo: the entity kernels alone; coverage-30 sparse fast-pallas-acc beside fast-pallas-acc-hidden and
+#           fast-pallas-acc-entity; then the campaign (the ladder) with the time left, its bundles into $OUT.
 #   PART=mini: for a call of under 3 minutes: the entity kernels alone, then fast-pallas-acc beside
 #           fast-pallas-acc-entity on coverage-30 sparse.
 #   PART=2: #19: coverage-100 and 300 with the assignment as the Pallas search kernel beside JaxMARL; the
@@ -25,6 +27,15 @@ if [ "$PART" = mini ]; then
   step entity_kernel 60 $EK --out "$W/entity_kernel.json"
   step cov_entity 150 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc fast-pallas-acc-entity \
     $Q --out "$W/cov_entity.json"
+elif [ "$PART" = combo ]; then
+  # When the budget holds one call only: the entity kernels alone, the new default beside [K, block] tiles and
+  # the fused entity kernels, then the campaign (coverage-3's sources again, then their curricula) with the rest.
+  step entity_kernel 60 $EK --out "$W/entity_kernel.json"
+  step cov_hidden 200 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc fast-pallas-acc-hidden \
+    fast-pallas-acc-entity $Q --out "$W/cov_hidden.json"
+  B=$(($(left 600) - 30))
+  step campaign $((B + 25)) python3 train/campaign.py --budget "$B" --manifest train/campaign-ladder.json \
+    --bundle-out "$OUT"
 elif [ "$PART" = 1 ]; then
   step entity_kernel 70 $EK --out "$W/entity_kernel.json"
   # psi alone with [K, block] tiles (layout="hidden"), the forward's sum over the hidden units within a thread.

@@ -95,16 +95,50 @@ class _StopFlag:
             signal.signal(sig, old)
 
 
-def _rows(metrics, first_update: int, steps_per_update: int, wall: float, call_s: float) -> list[dict]:
+COMPILE_EVENTS = (
+    "/jax/core/compile/jaxpr_trace_duration",
+    "/jax/core/compile/jaxpr_to_mlir_module_duration",
+    "/jax/core/compile/backend_compile_duration",
+)
+"""``jax.monitoring`` duration events whose seconds ``compile_seconds`` sums: tracing, lowering and the
+backend's compile (a persistent-cache hit records none of the last)."""
+_compiled = {"seconds": 0.0, "listening": False}
+
+
+def _on_duration(event: str, duration: float, **_) -> None:
+    if event in COMPILE_EVENTS:
+        _compiled["seconds"] += duration
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent tracing, lowering and compiling jitted programs since the first call (which
+    starts the count: ``jax.monitoring`` has no way to remove a listener, so it is registered once)."""
+    if not _compiled["listening"]:
+        jax.monitoring.register_event_duration_secs_listener(_on_duration)
+        _compiled["listening"] = True
+    return _compiled["seconds"]
+
+
+def _rows(
+    metrics, first_update: int, steps_per_update: int, wall: float, call_s: float, compile_s: float = 0.0
+) -> list[dict]:
     """Per-update rows from chunk metrics {name: [S, K]}: each value a list over seeds. ``update_time``: the
     chunk's jitted call (``call_s`` seconds, compilation included in a run's first) per update, so that
-    ``wall_time``'s steps less it are what the loop spends outside training (checkpoints, evaluation, logs)."""
+    ``wall_time``'s steps less it are what the loop spends outside training (checkpoints, evaluation, logs);
+    ``compile_time``: the seconds this run has spent compiling so far in this process (``compile_s``: its
+    training, evaluation and set-up programs; a resumed run counts from its resumption)."""
     m = jax.device_get(metrics)
     k = next(iter(m.values())).shape[1]
     rows = []
     for i in range(k):
         u = first_update + i + 1
-        row = {"update": u, "env_steps": u * steps_per_update, "wall_time": wall, "update_time": call_s / k}
+        row = {
+            "update": u,
+            "env_steps": u * steps_per_update,
+            "wall_time": wall,
+            "update_time": call_s / k,
+            "compile_time": compile_s,
+        }
         row.update({name: np.asarray(v[:, i], np.float64).tolist() for name, v in m.items()})
         rows.append(row)
     return rows
@@ -145,6 +179,7 @@ def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) 
     """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be;
     ``deadline``, a ``time.monotonic()`` value: after its first chunk, stop cleanly, saved, before a chunk
     would end past it)."""
+    compile0 = compile_seconds()
     cfg.validate()
     env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
     run_dir = _run_dir(cfg, resume)
@@ -170,7 +205,7 @@ def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) 
         )
     state = _shard(cfg, learner, state)
     ckpt = runs.Checkpoints(run_dir)
-    state, done, signum = train_loop(run_dir, cfg, env, learner, state, ckpt, done, progress, deadline)
+    state, done, signum = train_loop(run_dir, cfg, env, learner, state, ckpt, done, progress, deadline, compile0)
     if done < learner.num_updates:
         why = "" if signum is not None else "out of time: "
         print(
@@ -312,11 +347,14 @@ def train_loop(
     done: int = 0,
     progress: _Progress | None = None,
     deadline: float | None = None,
+    compile0: float | None = None,
 ):
     """Jitted calls of ``updates_per_call`` updates (the last one shortened to end at the total), a metrics
     row per update, both checkpoints, the periodic evaluation and a progress line per call, a clean stop on
     SIGINT/SIGTERM or before a call (timed as the last one) would end past ``deadline``; then the learning
-    curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None)."""
+    curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None). ``compile0``: the
+    ``compile_seconds()`` the rows' ``compile_time`` counts from (default: now)."""
+    compile0 = compile_seconds() if compile0 is None else compile0
     per_call, total, spu = updates_per_call(cfg, learner), learner.num_updates, learner.steps_per_update
     progress = progress or _Progress([], [], cfg.run.num_seeds)
     calls = {}  # chunk length -> jitted update over seeds
@@ -337,7 +375,8 @@ def train_loop(
             call_s = time.monotonic() - started
             if t_chunk0 is None:  # the first call includes compilation: time from its end
                 t_chunk0, steps0 = time.perf_counter(), done + k
-            rows = _rows(metrics, done, spu, progress.wall0 + time.perf_counter() - t0, call_s)
+            wall = progress.wall0 + time.perf_counter() - t0
+            rows = _rows(metrics, done, spu, wall, call_s, compile_seconds() - compile0)
             for row in rows:
                 progress.episodes = progress.episodes + np.asarray(row["episodes"])
                 row["episodes_total"] = progress.episodes

@@ -61,6 +61,9 @@ def test_smoke_run_writes_every_file(smoke_run):
     # The jitted calls' time is a part of the wall clock; the rest is what the loop does between them.
     spent = np.cumsum([r["update_time"] for r in rows])
     assert all(r["update_time"] > 0 for r in rows) and all(spent <= [r["wall_time"] + 1e-3 for r in rows])
+    # Compiling (tracing and lowering at least, on a persistent-cache hit) counted from the run's start, growing.
+    compiled = [r["compile_time"] for r in rows]
+    assert compiled[0] > 0 and compiled == sorted(compiled)
     ev = json.loads((out / "eval.json").read_text())
     assert ev["goal_red"] + ev["goal_blue"] + ev["draw"] == pytest.approx(1.0)
     assert "env steps/s" in stdout and "ETA" in stdout

@@ -636,15 +636,15 @@ def test_fused_normaliser_is_the_same_network() -> None:
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-5)
 
 
-def test_normaliser_kernel_auto_is_pallas_acc_on_one_gpu_only(monkeypatch) -> None:
-    """``GNNConfig.normaliser_kernel="auto"`` resolves to "pallas-acc" where JAX runs on one GPU (the fastest
+def test_normaliser_kernel_auto_is_pallas_acc_hidden_on_one_gpu_only(monkeypatch) -> None:
+    """``GNNConfig.normaliser_kernel="auto"`` resolves to "pallas-acc-hidden" where JAX runs on one GPU (the fastest
     backward measured, docs/BENCHMARKS.md) and to "xla" elsewhere; a kernel named is kept either way."""
     from swarm_mjx.learners import ppo as ppo_learner
 
     gpu, cpu = ppo_learner.GNNConfig(), ppo_learner.GNNConfig(normaliser_kernel="pallas")
     assert gpu.kernel() == "xla" and cpu.kernel() == "pallas"  # this machine: JAX on the CPU
     monkeypatch.setattr(ppo_learner, "one_gpu", lambda: True)
-    assert gpu.kernel() == "pallas-acc" and cpu.kernel() == "pallas"
+    assert gpu.kernel() == "pallas-acc-hidden" and cpu.kernel() == "pallas"
 
 
 def test_pallas_normaliser_network_and_its_triton_lowering() -> None:

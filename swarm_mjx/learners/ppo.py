@@ -48,12 +48,13 @@ class GNNConfig:
     (the same forward; the backward one program per env over its blocks, the weight gradients summed elementwise
     and reduced once, ``mlp_pallas``'s ``weight_grads="acc"``), "pallas-dot" (the same program, the weight
     gradients as float32 ``tl.dot``s, ``weight_grads="dot"``: 0.66x "pallas" on an H200), "pallas-acc-hidden"
-    ("pallas-acc" with ``[K, block]`` tiles, ``layout="hidden"``; not yet timed) or "fused" (the whole
-    normaliser's scores one Pallas kernel per pass, ``swarm_mjx.nn.normaliser_pallas``: 0.93x). The same network
-    and values; a matter of speed. "auto": "pallas-acc" where JAX runs on one GPU (on an H200, coverage-30
-    sparse, one process: 22.5k env steps/s against 21.6k for "pallas", 1.04x, and 14.2k for "pallas-dot";
-    "pallas" had replaced the XLA form, which spent minutes in XLA's autotuning of its reductions;
-    docs/BENCHMARKS.md, 2026-12-20 and 2026-12-21), else "xla" (on a CPU Pallas only interprets; over several
+    ("pallas-acc" with ``[K, block]`` tiles, ``layout="hidden"``, so that a tile's sum over the hidden units
+    stays within a thread) or "fused" (the whole normaliser's scores one Pallas kernel per pass,
+    ``swarm_mjx.nn.normaliser_pallas``: 0.93x). The same network and values; a matter of speed. "auto":
+    "pallas-acc-hidden" where JAX runs on one GPU (on an H100, coverage-30 sparse, one process: 23.7k env steps/s
+    against 19.9k for "pallas-acc", 1.19x; on an H200 "pallas-acc" ran at 1.04x "pallas" and "pallas-dot" at
+    0.66x; "pallas" had replaced the XLA form, which spent minutes in XLA's autotuning of its reductions;
+    docs/BENCHMARKS.md, 2026-12-20 to 2026-12-22), else "xla" (on a CPU Pallas only interprets; over several
     GPUs the kernel's sharding is not measured)."""
 
     entity_kernel: Literal["xla", "pallas"] = "xla"
@@ -86,7 +87,7 @@ class GNNConfig:
         """``normaliser_kernel`` with "auto" resolved for the backend JAX runs on now."""
         if self.normaliser_kernel != "auto":
             return self.normaliser_kernel
-        return "pallas-acc" if one_gpu() else "xla"
+        return "pallas-acc-hidden" if one_gpu() else "xla"
 
     def validate(self) -> None:
         check_positive(self, ("hidden",))

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
 
 import jax
@@ -62,12 +63,20 @@ def measure(op: str, name: str, fns, args, c, heads: int, width: int, repeat: in
     fwd = jax.jit(f)
     grad = jax.jit(jax.grad(lambda *a: jnp.sum(c * f(*a)), argnums=tuple(range(6))))
     envs = args[0].shape[0]
+    # Progress as it goes: on 2026-12-22 (an H100) the first kernel row gave nothing in 60 s, which cannot tell
+    # a long Triton compile from a slow or hung kernel.
+    t0 = time.perf_counter()
+    print(f"  {op} {name}: the forward (compiled on its first call)", flush=True)
+    forward_ms = time_call(fwd, *args, repeat=repeat) * 1e3
+    print(f"  {op} {name}: forward {forward_ms:.2f} ms at +{time.perf_counter() - t0:.0f}s; the gradient", flush=True)
+    grad_ms = time_call(grad, *args, repeat=repeat) * 1e3
+    print(f"  {op} {name}: gradient {grad_ms:.2f} ms at +{time.perf_counter() - t0:.0f}s", flush=True)
     return {
         "op": op,
         "impl": name,
         "envs": envs,
-        "forward_ms": time_call(fwd, *args, repeat=repeat) * 1e3,
-        "grad_ms": time_call(grad, *args, repeat=repeat) * 1e3,
+        "forward_ms": forward_ms,
+        "grad_ms": grad_ms,
         "forward_kb_per_env": cost(fwd, *args)[1] / envs / 1e3,
         "grad_kb_per_env": cost(grad, *args)[1] / envs / 1e3,
     }

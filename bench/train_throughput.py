@@ -24,9 +24,11 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           one GPU until 2026-12-21, through ``GNNConfig.normaliser_kernel="auto"``); ``fast-pallas-dot``: those
           kernels with the backward's weight gradients as float32 ``tl.dot``s accumulated per env (``normaliser_kernel=
           "pallas-dot"``); ``fast-pallas-acc``: summed elementwise per env and reduced once (``normaliser_kernel=
-          "pallas-acc"``, the default on one GPU since 2026-12-21), ``fast-pallas-acc-bf16`` and
+          "pallas-acc"``, the default on one GPU 2026-12-21 to 12-22), ``fast-pallas-acc-bf16`` and
           ``fast-pallas-acc-entity`` the same with bfloat16 or with the fused entity kernels (below);
-          ``fast-pallas-acc-hidden``: its MLP kernels' tiles ``[K, block]`` (``"pallas-acc-hidden"``);
+          ``fast-pallas-acc-hidden``: its MLP kernels' tiles ``[K, block]`` (``"pallas-acc-hidden"``, the
+          default on one GPU since 2026-12-22, so ``fast`` there too), ``fast-pallas-acc-hidden-bf16`` and
+          ``fast-pallas-acc-hidden-entity`` that with bfloat16 or the fused entity kernels;
           ``fast-pallas-bf16``: ``fast-pallas`` and bfloat16; ``fast-fused``:
           the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
@@ -74,6 +76,8 @@ SETTINGS: dict[str, dict] = {
     "fast-pallas-acc-bf16": {**_FAST, "normaliser_kernel": "pallas-acc", "dtype": "bfloat16"},
     "fast-pallas-acc-hidden": {**_FAST, "normaliser_kernel": "pallas-acc-hidden"},
     "fast-pallas-acc-entity": {**_FAST, "normaliser_kernel": "pallas-acc", "entity_kernel": "pallas"},
+    "fast-pallas-acc-hidden-bf16": {**_FAST, "normaliser_kernel": "pallas-acc-hidden", "dtype": "bfloat16"},
+    "fast-pallas-acc-hidden-entity": {**_FAST, "normaliser_kernel": "pallas-acc-hidden", "entity_kernel": "pallas"},
     "fast-pallas-bf16": {**_FAST, "normaliser_kernel": "pallas", "dtype": "bfloat16"},
     "fast-fused": {**_FAST, "normaliser_kernel": "fused"},
     "fast-entity": {**_FAST, "entity_kernel": "pallas"},

@@ -257,8 +257,11 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
 
 
 def status_lines(entries: list[Entry], results: Path) -> list[str]:
+    """A line per run: done or todo, its env steps, and why an unfinished one cannot go on from here (its
+    checkpoint, or its finished curriculum source's parameters, are not in ``results``)."""
     lines = []
     width = max((len(e.name) for e in entries), default=0)
+    by_name = {e.name: e for e in entries}
     for e in entries:
         meta = progress(results / e.name) or {"env_steps": 0}
         done = finished(results / e.name, e)
@@ -266,6 +269,10 @@ def status_lines(entries: list[Entry], results: Path) -> list[str]:
         line = f"{'done' if done else 'todo'}  {e.name:{width}s} {steps}"
         if not done and _stranded(results / e.name):
             line += f"  (its {runs.PORTABLE} is not here)"
+        elif not done and e.source is not None and not (results / e.name / runs.PORTABLE).is_file():
+            source = results / e.source
+            if source_finished(source, e.source, by_name) and runs.params_file(source) is None:
+                line += f"  (its start, {source / runs.PARAMS}, is not here)"
         lines.append(line)
     return lines
 

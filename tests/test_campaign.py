@@ -276,6 +276,9 @@ def test_train_skips_runs_whose_checkpoint_did_not_travel(tmp_path, capsys, monk
         in out
     )
     assert f"{sparse_cur.name}: waits for {results / short.name / runs.PARAMS}: {short.name} is finished" in out
+    lines = campaign.status_lines(entries, results)
+    assert lines[2].endswith(f"(its start, {results / short.name / runs.PARAMS}, is not here)")
+    assert lines[3].startswith(f"todo  {dense_cur.name}") and "not here" not in lines[3]  # it waits, no loss
     assert f"{dense_cur.name}: waits for {dense.name} to finish" in out
     assert "nothing trained: the 3 unfinished runs wait" in out
     assert campaign.progress(results / dense.name)["update"] == 1 and not (tmp_path / "lease").exists()

@@ -653,8 +653,11 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
     for name, cfg in _runs(results):
         if cfg.env.scene != "soccer":
             continue
-        if not ((results / name / runs.PORTABLE).is_file() or runs.Checkpoints.has_any(results / name)):
-            print(f"{name}: left out of the versus table: {results / name / runs.PORTABLE} is not here", flush=True)
+        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+            print(
+                f"{name}: left out of the versus table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here",
+                flush=True,
+            )
             continue
         env, network, params, cfg = restore.load_seeds(results / name)
         meta = progress(results / name) or {"env_steps": 0}

@@ -26,20 +26,29 @@ def template(learner: Learner, num_seeds: int):
 
 def load_run(run_dir: Path):
     """(env, network, params of seed 0, config) of a run folder's newest readable checkpoint, or of its
-    portable one where it holds only that (a campaign's ``results/<run>``)."""
+    portable one or its parameters alone where it holds only that (a campaign's ``results/<run>``)."""
     env, network, params, cfg = load_seeds(run_dir)
     return env, network, jax.tree.map(lambda x: x[0], params), cfg
 
 
 def load_seeds(run_dir: Path):
-    """As ``load_run``, with every seed's params (leading axis ``cfg.run.num_seeds``)."""
+    """As ``load_run``, with every seed's params (leading axis ``cfg.run.num_seeds``): from the newest readable
+    checkpoint, else the portable one, else the parameters alone (``params.npz``, what a campaign commits of a
+    finished curriculum source). FileNotFoundError naming the folder if it holds none of them."""
     run_dir = Path(run_dir)
     cfg = config.read(run_dir / "config.json")
     env, learner = build(cfg)
     zeros = template(learner, cfg.run.num_seeds)
-    if not runs.Checkpoints.has_any(run_dir) and (run_dir / runs.PORTABLE).is_file():
-        state, _ = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(zeros))
-    else:
+    if runs.Checkpoints.has_any(run_dir):
         with runs.Checkpoints(run_dir) as ckpt:
             state, _ = ckpt.restore_newest(zeros)
-    return env, learner.network, state.params, cfg
+        return env, learner.network, state.params, cfg
+    if (run_dir / runs.PORTABLE).is_file():
+        state, _ = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(zeros))
+        return env, learner.network, state.params, cfg
+    if (run_dir / runs.PARAMS).is_file():
+        params, _ = runs.load_params(run_dir / runs.PARAMS, zeros.params)
+        return env, learner.network, params, cfg
+    raise FileNotFoundError(
+        f"{run_dir} holds no checkpoint, no {runs.PORTABLE} and no {runs.PARAMS}: nothing to load parameters from"
+    )

@@ -11,6 +11,7 @@ import tarfile
 from pathlib import Path
 from typing import NamedTuple
 
+import jax
 import numpy as np
 import pytest
 
@@ -103,6 +104,16 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     assert ev[0]["update"] == 0 and {"env_steps", "episodes", "success_rate", "reward_per_step"} <= set(ev[0])
     assert len(ev[0]["success_rate"]) == 1  # a list per seed
     assert restore.load_run(results / SHORT)[3].env.n_agents == 2  # a results/ folder loads for cross-play, video
+    # A folder with its parameters alone (what a clone has of a curriculum source) loads the same parameters.
+    alone = tmp_path / "alone"
+    alone.mkdir()
+    for name in ("config.json", runs.PARAMS):
+        shutil.copy2(results / SHORT / name, alone / name)
+    whole, cut = restore.load_seeds(results / SHORT)[2], restore.load_seeds(alone)[2]
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(cut), strict=True))
+    (alone / runs.PARAMS).unlink()
+    with pytest.raises(FileNotFoundError, match="nothing to load parameters from"):
+        restore.load_seeds(alone)
     # The first call had no time left to start the second run, so two more calls: the second must continue
     # the first's rows.
     seen = []
@@ -449,5 +460,6 @@ def test_versus_report_leaves_out_a_soccer_run_without_checkpoint(tmp_path, caps
     config.write(results / name / "config.json", config.preset("ppo", "smoke"))
     assert campaign.versus_report(results, tmp_path / "out", episodes=1) == []
     assert (
-        f"{name}: left out of the versus table: {results / name / runs.PORTABLE} is not here" in capsys.readouterr().out
+        f"{name}: left out of the versus table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here"
+        in capsys.readouterr().out
     )

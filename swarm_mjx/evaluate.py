@@ -158,8 +158,8 @@ def versus(
     play. Same returns and one jitted program, as ``versus_random``."""
     _check_versus(env, opponent)
     sides, learned = jnp.array([0, 1, 0, 1]), jnp.array([True, True, False, False])
-    program = _versus_program(env, network, episodes, greedy, opponent)
-    res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4)))
+    program = _versus_program(env, network, episodes, greedy)
+    res = jax.device_get(program(params, sides, learned, jax.random.split(key, 4), OPPONENTS.index(opponent)))
     out: dict[str, float] = {}
     for prefix, games in (("", slice(0, 2)), (f"{opponent}/", slice(2, 4))):
         out.update({prefix + k: v for k, v in _rates({n: values[games] for n, values in res.items()}).items()})
@@ -178,8 +178,8 @@ def versus_seeds(
     episode or two in a hundred (seen on a CPU, reference games included). Within one function, scores are
     reproducible: compare scores from one, not across the two."""
     _check_versus(env, opponent)
-    game = _versus_program(env, network, episodes, greedy, opponent)
-    res = jax.device_get(_versus_seeds_program(game)(params, jax.random.split(key, 4)))
+    game = _versus_program(env, network, episodes, greedy)
+    res = jax.device_get(_versus_seeds_program(game)(params, jax.random.split(key, 4), OPPONENTS.index(opponent)))
     seeds = jax.tree.leaves(params)[0].shape[0]
     return [_rates({k: v[i] for k, v in res["learned"].items()}) for i in range(seeds)], _rates(res["reference"])
 
@@ -187,13 +187,14 @@ def versus_seeds(
 @functools.lru_cache(maxsize=8)
 def _versus_seeds_program(game):
     """``game`` (a ``_versus_program``) as one jitted function of ``(params with a seed axis, versus' four
-    keys)``: each seed's two games as red and as blue, and the two reference games once."""
+    keys, the opponent's index in OPPONENTS)``: each seed's two games as red and as blue, and the two reference
+    games once."""
     sides, learned, reference = jnp.array([0, 1]), jnp.array([True, True]), jnp.array([False, False])
 
-    def run(params, keys):
-        mine = jax.vmap(lambda p: game(p, sides, learned, keys[:2]))(params)
+    def run(params, keys, opponent):
+        mine = jax.vmap(lambda p: game(p, sides, learned, keys[:2], opponent))(params)
         first = jax.tree.map(lambda x: x[0], params)  # not played with: the reference's teams are not learned
-        return {"learned": mine, "reference": game(first, sides, reference, keys[2:])}
+        return {"learned": mine, "reference": game(first, sides, reference, keys[2:], opponent)}
 
     return jax.jit(run)
 
@@ -214,21 +215,28 @@ def _check_versus(env, opponent: str) -> None:
 
 
 @functools.lru_cache(maxsize=8)
-def _versus_program(env, network, episodes: int, greedy: bool, opponent: str):
-    """``versus``' four games as one jitted function of ``(params, sides, learned, keys)``: built once per
-    (env, network, episodes, policy kind, opponent), so a script scoring many checkpoints compiles it once.
-    In a game the team on ``side`` plays the network (``learned``) or, for the reference, the opponent; the
-    other team plays the opponent or, for the reference, random actions."""
+def _versus_program(env, network, episodes: int, greedy: bool):
+    """``versus``' four games as one jitted function of ``(params, sides, learned, keys, opponent)``, the
+    opponent's index in ``OPPONENTS`` as data: built once per (env, network, episodes, policy kind), so a script
+    scoring many checkpoints against every opponent compiles it once. In a game the team on ``side`` plays the
+    network (``learned``) or, for the reference, the opponent; the other team plays the opponent or, for the
+    reference, random actions. Where the scene has a scripted team its actions are computed every step and
+    taken where the opponent is "scripted" (the random draws are the same either way)."""
     team = jnp.asarray(env.team)
     qvel = jnp.zeros(env.mj_model.nv)
+    scripted = hasattr(env, "scripted_actions") and not env.config.continuous_actions
 
-    def game(params, side, learned, key):
+    def game(params, side, learned, key, opponent):
         learned_policy = acting.make_policy(network, params, sampled=not greedy)
 
         def act(obs, k):
             k_net, k_rand = jax.random.split(k)
             rand = jax.random.randint(k_rand, team.shape, 0, env.num_actions)
-            other = rand if opponent == "random" else env.scripted_actions(obs)
+            other = (
+                jnp.where(opponent == OPPONENTS.index("scripted"), env.scripted_actions(obs), rand)
+                if scripted
+                else rand
+            )
             mine = jnp.where(learned, learned_policy(obs, k_net)[0], other)
             theirs = jnp.where(learned, other, rand)
             return jnp.where(team == side, mine, theirs)
@@ -250,7 +258,7 @@ def _versus_program(env, network, episodes: int, greedy: bool, opponent: str):
             out["ball_distance"] = (nearest * alive).sum() / alive.sum()
         return out
 
-    return jax.jit(jax.vmap(game, in_axes=(None, 0, 0, 0)))
+    return jax.jit(jax.vmap(game, in_axes=(None, 0, 0, 0, None)))
 
 
 def cross_play(env, teams: dict[str, tuple], key, episodes: int = 50) -> dict[str, Any]:

@@ -185,7 +185,7 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
     # Other parameters: the same compiled program (params are data), the random teams' games unchanged.
     other = learner.init(jax.random.PRNGKey(5)).params
     again = evaluate.versus_random(env, learner.network, other, jax.random.PRNGKey(1), episodes=4, greedy=False)
-    assert evaluate._versus_program(env, learner.network, 4, False, "random")._cache_size() == 1
+    assert evaluate._versus_program(env, learner.network, 4, False)._cache_size() == 1
     assert {k: v for k, v in again.items() if k.startswith("random/")} == {
         k: v for k, v in out.items() if k.startswith("random/")
     }
@@ -197,6 +197,8 @@ def test_versus_random_plays_both_colours_beside_two_random_teams():
     for prefix in ("", "scripted/"):
         assert sum(scripted[prefix + k] for k in ("win", "loss", "draw")) == pytest.approx(1.0)
     assert scripted["scripted/ball_distance"] < out["random/ball_distance"], (scripted, out)
+    # One compiled program plays both opponents (the opponent is data): greedy, it served random and scripted.
+    assert evaluate._versus_program(env, learner.network, 4, True)._cache_size() == 1
     with pytest.raises(ValueError, match="opponent must be one of"):
         evaluate.versus(env, learner.network, params, jax.random.PRNGKey(1), "heuristic")
 

@@ -94,7 +94,7 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
 
     # Budgets of a second: a call trains the run it starts for one chunk at least, which is all the test needs.
     assert main(["--budget", "1", *common, "--bundle-out", str(tmp_path / "lease1")]) == 0
-    assert main(["--unpack", *map(str, _check_bundles(tmp_path / "lease1")), "--results", str(results)]) == 0
+    assert main(["--unpack", *map(str, _check_bundles(tmp_path / "lease1")), *common]) == 0
     assert _updates(results, SHORT) == [1, 2] and (results / SHORT / "eval.json").is_file()  # finished
     for name in campaign.FILES:
         assert (results / SHORT / name).is_file(), name
@@ -122,8 +122,11 @@ def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
         (bundle,) = _check_bundles(tmp_path / lease)
         with tarfile.open(bundle) as tar:
             assert not any(m.name.startswith(SHORT) for m in tar.getmembers())  # finished runs are not retrained
-        assert main(["--unpack", str(bundle), "--results", str(results)]) == 0
+        assert main(["--unpack", str(bundle), *common]) == 0
         seen.append(_updates(results, LONG))
+        # Unfinished, its checkpoint is re-included for commit (--unpack reads --manifest's runs too).
+        kept = [x for x in (results / campaign.KEEP_IGNORE).read_text().splitlines() if not x.startswith("#")]
+        assert kept == [f"!/{LONG}/{runs.PORTABLE}"]
     first, second = seen
     assert 0 < len(first) < len(second) and second[: len(first)] == first  # continued, not restarted
     assert second == list(range(1, len(second) + 1))  # one row per update

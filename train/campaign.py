@@ -69,7 +69,8 @@ def main(argv=None) -> int:
         if args.unpack:
             for bundle in args.unpack:
                 campaign.unpack(bundle, args.results)
-            manifests = [campaign.load_manifest(m) for m in sorted(HERE.glob("campaign*.json"))]
+            paths = {m.resolve() for m in (args.manifest, *HERE.glob("campaign*.json")) if m.is_file()}
+            manifests = [campaign.load_manifest(m) for m in sorted(paths)]  # --manifest's, and every one of train/
             for path in campaign.keep_needed(manifests, args.results):
                 print(f"commit {path}: a later call needs it", flush=True)
         elif args.report:

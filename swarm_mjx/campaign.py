@@ -47,6 +47,7 @@ import shutil
 import sys
 import tarfile
 import tempfile
+import threading
 import time
 import warnings
 from datetime import UTC, datetime
@@ -357,9 +358,69 @@ def _size(folder: Path) -> int:
     return sum((folder / n).stat().st_size for n in FILES if (folder / n).is_file())
 
 
-def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, work: Path | None = None) -> list[Path]:
+def _blocked(entry: Entry, results: Path, scratch: Path, touched: dict, by_name: dict) -> tuple[str | None, Entry]:
+    """(why this unfinished run cannot start in this call, or None; the entry as it would start: a curriculum
+    run's ``init_from`` set to its source). ``touched``: the runs trained so far in this call."""
+    folder = results / entry.name
+    stranded = _stranded(folder)
+    if stranded:  # training it from scratch would throw away what results/ records
+        return (
+            f"{entry.name}: skipped, not restarted: results/ records update {stranded['update']} but "
+            f"{folder / runs.PORTABLE} is not here; carry it (train/campaign.py --carry)"
+        ), entry
+    if entry.source is None:
+        return None, entry
+    here = touched.get(entry.source, {}).get("finished")  # finished earlier in this call
+    source = scratch / entry.source if here else results / entry.source
+    if not (here or source_finished(source, entry.source, by_name)):
+        return f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", entry
+    if not here and not (folder / runs.PORTABLE).is_file() and runs.params_file(source) is None:
+        return (
+            f"{entry.name}: waits for {source / runs.PARAMS}: {entry.source} is finished but its "
+            "parameters (they start this run) are not here; carry them (train/campaign.py --carry)"
+        ), entry
+    return None, entry._replace(cfg=_set(entry.cfg, "run.init_from", source))
+
+
+class _Ahead:
+    """The next run's programs compiled in a background thread (``driver.prepare``) while a run trains: on a
+    GPU the foreground run keeps the device busy and compiling is host work, so a call of several runs stops
+    paying each one's compilation (about half of a ladder call's time on an H100, 2026-12-22) in sequence."""
+
+    def __init__(self, name: str, cfg: Config):
+        self.name, self.programs, self.error = name, None, None
+        self.thread = threading.Thread(target=self._work, args=(cfg,), name=f"prepare {name}", daemon=True)
+        self.thread.start()
+
+    def _work(self, cfg: Config) -> None:
+        try:
+            self.programs = driver.prepare(cfg)
+        except Exception as err:  # noqa: BLE001 -- reported when taken; the run then compiles as it starts
+            self.error = err
+
+    def take(self) -> driver.Programs | None:
+        """The programs, once compiled (waits); None, said, where compiling them failed."""
+        self.thread.join()
+        if self.error is not None:
+            print(
+                f"{self.name}: compiling ahead failed ({type(self.error).__name__}: {self.error}); "
+                "it compiles as it starts",
+                flush=True,
+            )
+        return self.programs
+
+
+def train(
+    entries: list[Entry],
+    budget: float,
+    results: Path,
+    bundle_out: Path,
+    work: Path | None = None,
+    compile_ahead: bool = True,
+) -> list[Path]:
     """Train the unfinished runs in order for ``budget`` seconds of wall clock; the bundle files written
-    (none: nothing was left to do)."""
+    (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
+    a background thread (``_Ahead``); the runs train the same either way."""
     deadline = time.monotonic() + budget
     started = datetime.now(UTC)
     scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
@@ -367,36 +428,17 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
     estimate = 0
     by_name = {e.name: e for e in entries}
     held = 0  # unfinished runs this call leaves alone: no checkpoint here, or a source to wait for
+    ahead: _Ahead | None = None
     try:
-        for entry in entries:
+        for i, entry in enumerate(entries):
             folder = results / entry.name
             if finished(folder, entry):
                 continue
-            stranded = _stranded(folder)
-            if stranded:  # training it from scratch would throw away what results/ records
-                print(
-                    f"{entry.name}: skipped, not restarted: results/ records update {stranded['update']} but "
-                    f"{folder / runs.PORTABLE} is not here; carry it (train/campaign.py --carry)",
-                    flush=True,
-                )
+            why, entry = _blocked(entry, results, scratch, touched, by_name)
+            if why is not None:
+                print(why, flush=True)
                 held += 1
                 continue
-            if entry.source is not None:
-                here = touched.get(entry.source, {}).get("finished")  # finished earlier in this call
-                source = scratch / entry.source if here else results / entry.source
-                if not (here or source_finished(source, entry.source, by_name)):
-                    print(f"{entry.name}: waits for {entry.source} to finish (its parameters start it)", flush=True)
-                    held += 1
-                    continue
-                if not (folder / runs.PORTABLE).is_file() and runs.params_file(source) is None:
-                    print(
-                        f"{entry.name}: waits for {source / runs.PARAMS}: {entry.source} is finished but its "
-                        "parameters (they start this run) are not here; carry them (train/campaign.py --carry)",
-                        flush=True,
-                    )
-                    held += 1
-                    continue
-                entry = entry._replace(cfg=_set(entry.cfg, "run.init_from", source))
             if deadline - time.monotonic() < START_MARGIN * budget:  # a run's set-up (compiling) needs time
                 break
             need = max(estimate, _size(folder))
@@ -406,11 +448,24 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
             resume = _prepare(entry, results, scratch)
             run_dir = resume or scratch / entry.name
             cfg = dataclasses.replace(entry.cfg, run=_out(entry, run_dir))
-            outcome = driver.run(cfg, resume=resume, deadline=deadline)
+            programs = ahead.take() if ahead is not None and ahead.name == entry.name else None
+            ahead = None
+            if compile_ahead:
+                now = {**touched, entry.name: {"finished": True}}
+                upcoming = _next_run(entries[i + 1 :], results, scratch, now, by_name)
+                if upcoming is not None:
+                    ahead = _Ahead(upcoming.name, dataclasses.replace(upcoming.cfg, run=_out(upcoming, None)))
+            outcome = driver.run(cfg, resume=resume, deadline=deadline, programs=programs)
             touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
+            if programs is not None:
+                touched[entry.name]["compiled_ahead_s"] = round(programs.compile_s, 1)
             estimate = max(estimate, _size(run_dir))
             if outcome.signal is not None:
                 break
+        if ahead is not None and ahead.thread.is_alive():  # wait no later than the deadline, then leave it
+            ahead.thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            if ahead.thread.is_alive():
+                print(f"{ahead.name}: left compiling ahead (a daemon thread) at the call's end", flush=True)
         if not touched:
             if held:
                 print(f"nothing trained: the {held} unfinished runs wait (above)", flush=True)
@@ -422,12 +477,26 @@ def train(entries: list[Entry], budget: float, results: Path, bundle_out: Path, 
             "budget_s": budget,
             "used_s": round(budget - (deadline - time.monotonic()), 1),
             "device": _device(),
+            "compile_ahead": compile_ahead,
             "runs": touched,
         }
         return write_bundle(scratch, list(touched), call, bundle_out, started)
     finally:
         if work is None:
             shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _next_run(entries: list[Entry], results: Path, scratch: Path, touched: dict, by_name: dict) -> Entry | None:
+    """The first of ``entries`` that a call would start next, given the runs ``touched`` so far (the one
+    training now counted as finished): what ``_Ahead`` compiles. A guess: if that run stops early or a size
+    limit ends the call first, the compiling was for nothing, nothing else."""
+    for entry in entries:
+        if finished(results / entry.name, entry):
+            continue
+        why, entry = _blocked(entry, results, scratch, touched, by_name)
+        if why is None:
+            return entry
+    return None
 
 
 def _device() -> str:

@@ -22,11 +22,13 @@ import json
 import math
 import signal
 import sys
+import threading
 import time
-from collections.abc import Sequence
+from collections import defaultdict
+from collections.abc import Callable, Sequence
 from datetime import datetime
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -102,31 +104,95 @@ COMPILE_EVENTS = (
 )
 """``jax.monitoring`` duration events whose seconds ``compile_seconds`` sums: tracing, lowering and the
 backend's compile (a persistent-cache hit records none of the last)."""
-_compiled = {"seconds": 0.0, "listening": False}
+_compiled: dict[str, Any] = {"seconds": defaultdict(float), "listening": False}
 
 
 def _on_duration(event: str, duration: float, **_) -> None:
-    if event in COMPILE_EVENTS:
-        _compiled["seconds"] += duration
+    if event in COMPILE_EVENTS:  # called in the thread that compiles
+        _compiled["seconds"][threading.get_ident()] += duration
 
 
 def compile_seconds() -> float:
-    """Seconds this process has spent tracing, lowering and compiling jitted programs since the first call (which
-    starts the count: ``jax.monitoring`` has no way to remove a listener, so it is registered once)."""
+    """Seconds the calling thread has spent tracing, lowering and compiling jitted programs since the first call
+    (which starts the count: ``jax.monitoring`` has no way to remove a listener, so it is registered once). Per
+    thread: a run's count leaves out what a campaign compiles ahead for the next run meanwhile (``prepare``)."""
     if not _compiled["listening"]:
         jax.monitoring.register_event_duration_secs_listener(_on_duration)
         _compiled["listening"] = True
-    return _compiled["seconds"]
+    return _compiled["seconds"][threading.get_ident()]
+
+
+class Programs(NamedTuple):
+    """A run's env, learner and jitted programs, compiled ahead by ``prepare``: ``run(cfg, programs=...)`` calls
+    these same jitted functions, whose caches then hold the compiled code for the shapes a fresh run passes (a
+    run that passes others, e.g. resumed from a checkpoint with other dtypes, compiles them as usual)."""
+
+    key: Config
+    """The config the programs are for (``program_key``)."""
+    env: Any
+    learner: Learner
+    init: Callable
+    """``init_seeds(learner.init)``."""
+    updates: dict[int, Callable]
+    """Chunk length -> the jitted update over seeds (``update_program``), for the run's chunk length."""
+    periodic: Callable | None
+    """The periodic evaluation's scores (``evaluate.make_periodic``), None where it is off."""
+    compile_s: float
+    """Seconds ``prepare`` spent tracing, lowering and compiling them."""
+
+
+def program_key(cfg: Config) -> Config:
+    """The part of a config the programs depend on: all of it but where the run is written and what its first
+    parameters are (data, not code)."""
+    return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, out=None, init_from=None))
+
+
+def update_program(learner: Learner, k: int):
+    """The jitted call of ``k`` updates over the seed axis."""
+    return jax.jit(jax.vmap(learner.make_update(k)))
+
+
+def prepare(cfg: Config) -> Programs:
+    """Build a run's env and learner and compile its programs for the shapes of a fresh run on one device: the
+    init, the update chunk, the periodic and the final evaluation (the film, off in a campaign, is left out).
+    Safe to call in a background thread while another run trains (what ``campaign.train`` does): compiling is
+    host work, and on a GPU the run in the foreground keeps the device busy meanwhile."""
+    start = compile_seconds()
+    cfg.validate()
+    env, learner = restore.build(cfg)
+    init = init_seeds(learner.init)
+    seeds = cfg.run.num_seeds
+    keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), seeds))
+    state = jax.eval_shape(init, keys)
+    init.lower(keys).compile()
+    k = updates_per_call(cfg, learner)
+    update = update_program(learner, k)
+    update.lower(state).compile()
+    periodic = None
+    if cfg.run.eval_interval:
+        periodic = evaluate.make_periodic(env, learner.network, cfg.run.eval_interval_episodes)
+        periodic.lower(state.params, keys).compile()
+    one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype, weak_type=s.weak_type), state.params)
+    evaluate.compile_evaluate(env, learner.network, one, cfg.run.eval_episodes)
+    return Programs(program_key(cfg), env, learner, init, {k: update}, periodic, compile_seconds() - start)
 
 
 def _rows(
-    metrics, first_update: int, steps_per_update: int, wall: float, call_s: float, compile_s: float = 0.0
+    metrics,
+    first_update: int,
+    steps_per_update: int,
+    wall: float,
+    call_s: float,
+    compile_s: float = 0.0,
+    ahead_s: float = 0.0,
 ) -> list[dict]:
     """Per-update rows from chunk metrics {name: [S, K]}: each value a list over seeds. ``update_time``: the
     chunk's jitted call (``call_s`` seconds, compilation included in a run's first) per update, so that
     ``wall_time``'s steps less it are what the loop spends outside training (checkpoints, evaluation, logs);
     ``compile_time``: the seconds this run has spent compiling so far in this process (``compile_s``: its
-    training, evaluation and set-up programs; a resumed run counts from its resumption)."""
+    training, evaluation and set-up programs; a resumed run counts from its resumption);
+    ``compile_ahead_time``: the seconds its programs were compiled ahead, in the background while another
+    run trained (``ahead_s``; 0 where they were not)."""
     m = jax.device_get(metrics)
     k = next(iter(m.values())).shape[1]
     rows = []
@@ -138,6 +204,7 @@ def _rows(
             "wall_time": wall,
             "update_time": call_s / k,
             "compile_time": compile_s,
+            "compile_ahead_time": ahead_s,
         }
         row.update({name: np.asarray(v[:, i], np.float64).tolist() for name, v in m.items()})
         rows.append(row)
@@ -175,15 +242,21 @@ def init_seeds(init):
     return jax.jit(lambda keys: jax.lax.map(init, keys))
 
 
-def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) -> Outcome:
+def run(
+    cfg: Config, resume: Path | None = None, deadline: float | None = None, programs: Programs | None = None
+) -> Outcome:
     """Train, evaluate and film (``resume``: continue that run folder, whose config ``cfg`` must be;
     ``deadline``, a ``time.monotonic()`` value: after its first chunk, stop cleanly, saved, before a chunk
-    would end past it)."""
+    would end past it; ``programs``: the env, learner and programs ``prepare(cfg)`` compiled ahead)."""
     compile0 = compile_seconds()
     cfg.validate()
-    env, learner = restore.build(cfg)  # the env and the learner check what the tree alone cannot
+    if programs is not None and programs.key != program_key(cfg):
+        changed = ", ".join(config.differences(programs.key, program_key(cfg)))
+        raise ValueError(f"the programs passed were prepared for another config (it differs in {changed})")
+    # The env and the learner check what the tree alone cannot.
+    env, learner = (programs.env, programs.learner) if programs is not None else restore.build(cfg)
     run_dir = _run_dir(cfg, resume)
-    init = init_seeds(learner.init)
+    init = programs.init if programs is not None else init_seeds(learner.init)
     state = init(jax.random.split(jax.random.PRNGKey(cfg.run.seed), cfg.run.num_seeds))
     done, said = 0, ""
     if resume is not None:
@@ -205,7 +278,9 @@ def run(cfg: Config, resume: Path | None = None, deadline: float | None = None) 
         )
     state = _shard(cfg, learner, state)
     ckpt = runs.Checkpoints(run_dir)
-    state, done, signum = train_loop(run_dir, cfg, env, learner, state, ckpt, done, progress, deadline, compile0)
+    state, done, signum = train_loop(
+        run_dir, cfg, env, learner, state, ckpt, done, progress, deadline, compile0, programs
+    )
     if done < learner.num_updates:
         why = "" if signum is not None else "out of time: "
         print(
@@ -305,10 +380,12 @@ class _PeriodicEval:
     ``eval.jsonl`` row with both counters; the same evaluation episodes each time, so curves compare like
     with like."""
 
-    def __init__(self, run_dir: Path, cfg: Config, env, network, progress: _Progress):
+    def __init__(self, run_dir: Path, cfg: Config, env, network, progress: _Progress, scores=None):
         self.path, self.every = run_dir / "eval.jsonl", cfg.run.eval_interval
         self.keys = jax.random.split(jax.random.PRNGKey(cfg.run.seed + 2), cfg.run.num_seeds)
-        self.scores = evaluate.make_periodic(env, network, cfg.run.eval_interval_episodes) if self.every else None
+        if scores is None and self.every:
+            scores = evaluate.make_periodic(env, network, cfg.run.eval_interval_episodes)
+        self.scores = scores if self.every else None
         last = progress.eval_rows[-1]["episodes"] if progress.eval_rows and self.every else None
         self.next = 0.0 if last is None else self._after(float(np.mean(last)))
 
@@ -348,18 +425,22 @@ def train_loop(
     progress: _Progress | None = None,
     deadline: float | None = None,
     compile0: float | None = None,
+    programs: Programs | None = None,
 ):
     """Jitted calls of ``updates_per_call`` updates (the last one shortened to end at the total), a metrics
     row per update, both checkpoints, the periodic evaluation and a progress line per call, a clean stop on
     SIGINT/SIGTERM or before a call (timed as the last one) would end past ``deadline``; then the learning
     curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None). ``compile0``: the
-    ``compile_seconds()`` the rows' ``compile_time`` counts from (default: now)."""
+    ``compile_seconds()`` the rows' ``compile_time`` counts from (default: now); ``programs``: the update and
+    periodic evaluation compiled ahead (``prepare``; their seconds are the rows' ``compile_ahead_time``)."""
     compile0 = compile_seconds() if compile0 is None else compile0
     per_call, total, spu = updates_per_call(cfg, learner), learner.num_updates, learner.steps_per_update
     progress = progress or _Progress([], [], cfg.run.num_seeds)
-    calls = {}  # chunk length -> jitted update over seeds
+    calls = dict(programs.updates) if programs is not None else {}  # chunk length -> jitted update over seeds
+    ahead = programs.compile_s if programs is not None else 0.0
     log = runs.MetricsLog(run_dir)
-    periodic = _PeriodicEval(run_dir, cfg, env, learner.network, progress)
+    scores = programs.periodic if programs is not None else None
+    periodic = _PeriodicEval(run_dir, cfg, env, learner.network, progress, scores)
     periodic(state, done, spu, progress.episodes)
     t0, t_chunk0, steps0, last = time.perf_counter(), None, done, 0.0
     with _StopFlag() as flag:
@@ -369,14 +450,14 @@ def train_loop(
             started = time.monotonic()
             k = min(per_call, total - done)
             if k not in calls:
-                calls[k] = jax.jit(jax.vmap(learner.make_update(k)))
+                calls[k] = update_program(learner, k)
             state, metrics = calls[k](state)
             jax.block_until_ready(state.update)
             call_s = time.monotonic() - started
             if t_chunk0 is None:  # the first call includes compilation: time from its end
                 t_chunk0, steps0 = time.perf_counter(), done + k
             wall = progress.wall0 + time.perf_counter() - t0
-            rows = _rows(metrics, done, spu, wall, call_s, compile_seconds() - compile0)
+            rows = _rows(metrics, done, spu, wall, call_s, compile_seconds() - compile0, ahead)
             for row in rows:
                 progress.episodes = progress.episodes + np.asarray(row["episodes"])
                 row["episodes_total"] = progress.episodes

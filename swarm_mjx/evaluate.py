@@ -85,6 +85,13 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     return out
 
 
+def compile_evaluate(env, network, params, num_episodes: int = 64) -> None:
+    """Compile ``evaluate``'s program ahead for parameters shaped like ``params`` (arrays or
+    ``jax.ShapeDtypeStruct``): a later ``evaluate`` of this env and network runs it at once."""
+    key = jax.eval_shape(lambda: jax.random.PRNGKey(0))
+    _evaluate_program(env, network, num_episodes).lower(params, key).compile()
+
+
 @functools.lru_cache(maxsize=8)
 def _evaluate_program(env, network, num_episodes: int):
     """``evaluate``'s greedy episodes as one jitted function of ``(params, key)``, built once per (env,

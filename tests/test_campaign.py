@@ -179,6 +179,27 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
     with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})
 
+    # The second size's programs were compiled while the first trained (compile_ahead's default): it compiled
+    # almost nothing itself.
+    (call,) = runs.read_rows(results / campaign.CALLS)
+    assert call["compile_ahead"] and "compiled_ahead_s" not in call["runs"][first.name]
+    assert call["runs"][second.name]["compiled_ahead_s"] > 0
+    rows = {e.name: runs.read_metrics(results / e.name) for e in (first, second)}
+    assert rows[first.name][0]["compile_ahead_time"] == 0 < rows[second.name][0]["compile_ahead_time"]
+    compiled = rows[second.name][-1]["compile_time"]
+    assert compiled < 0.25 * rows[first.name][-1]["compile_time"], compiled  # init, update, evaluation ready
+    # Trained again compiling as it starts (from its source's parameters in results/ now), it trains the same.
+    again = tmp_path / "again"
+    shutil.copytree(results / first.name, again / first.name)
+    (bundle,) = campaign.train([first, second], 300, again, tmp_path / "lease2", compile_ahead=False)
+    campaign.unpack(bundle, again)
+    redone = runs.read_metrics(again / second.name)
+    timing = ("wall_time", "update_time", "compile_time", "compile_ahead_time")
+    assert [{k: v for k, v in r.items() if k not in timing} for r in redone] == [
+        {k: v for k, v in r.items() if k not in timing} for r in rows[second.name]
+    ]
+    assert redone[0]["compile_ahead_time"] == 0 and redone[-1]["compile_time"] > 2 * compiled
+
 
 def test_versus_report_scores_every_seed_of_each_soccer_run(tmp_path):
     """The report's soccer table: each seed's parameters against random and scripted play
@@ -311,7 +332,7 @@ def test_train_starts_a_curriculum_run_from_its_sources_parameters_alone(tmp_pat
     class Handed(Exception):
         pass
 
-    def run(cfg, resume=None, deadline=None):
+    def run(cfg, resume=None, deadline=None, programs=None):
         seen.append((cfg, resume))
         raise Handed
 

@@ -18,8 +18,10 @@ unpacks, and a later session's checkout lacks it); each run's progress.json keep
 only the checkpoints it carries: --carry prints them, one path a line (in the order the call takes the runs, at
 most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels), and the GPU call names them
 in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
---rerun moves runs' folders to results/archive/ so that the next call trains them from scratch: for a finished
-curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
+While a run trains, the call compiles the next run's programs in a background thread (--no-compile-ahead: each
+as it starts); the runs train the same either way, and compile_time vs compile_ahead_time in their metrics say
+what it spared. --rerun moves runs' folders to results/archive/ so that the next call trains them from scratch:
+for a finished curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
 See swarm_mjx/campaign.py.
 """
 
@@ -58,6 +60,13 @@ def main(argv=None) -> int:
     )
     p.add_argument("--bundle-out", type=Path, default=Path("."), help="where --budget writes its bundle ($OUT)")
     p.add_argument("--work", type=Path, default=None, help="run folders while training (default: a temp folder)")
+    p.add_argument(
+        "--no-compile-ahead",
+        dest="compile_ahead",
+        action="store_false",
+        help="with --budget: compile each run as it starts (default: the next run's programs compile in a "
+        "background thread while a run trains)",
+    )
     p.add_argument("--report-out", type=Path, default=Path("docs/results/campaign"))
     p.add_argument(
         "--versus", type=int, metavar="EPISODES", help="with --report: soccer runs against random and scripted play"
@@ -90,7 +99,7 @@ def main(argv=None) -> int:
             entries = campaign.load_manifest(args.manifest)
             print("\n".join(campaign.status_lines(entries, args.results)), flush=True)
             if not args.status:
-                campaign.train(entries, args.budget, args.results, args.bundle_out, args.work)
+                campaign.train(entries, args.budget, args.results, args.bundle_out, args.work, args.compile_ahead)
     except (ValueError, FileNotFoundError, FileExistsError) as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         return 2

@@ -49,6 +49,7 @@ import tarfile
 import tempfile
 import threading
 import time
+import traceback
 import warnings
 from datetime import UTC, datetime
 from pathlib import Path
@@ -420,7 +421,8 @@ def train(
 ) -> list[Path]:
     """Train the unfinished runs in order for ``budget`` seconds of wall clock; the bundle files written
     (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
-    a background thread (``_Ahead``); the runs train the same either way."""
+    a background thread (``_Ahead``); the runs train the same either way. A run that raises is reported, its
+    error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled."""
     deadline = time.monotonic() + budget
     started = datetime.now(UTC)
     scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
@@ -455,7 +457,14 @@ def train(
                 upcoming = _next_run(entries[i + 1 :], results, scratch, now, by_name)
                 if upcoming is not None:
                     ahead = _Ahead(upcoming.name, dataclasses.replace(upcoming.cfg, run=_out(upcoming, None)))
-            outcome = driver.run(cfg, resume=resume, deadline=deadline, programs=programs)
+            try:
+                outcome = driver.run(cfg, resume=resume, deadline=deadline, programs=programs)
+            except Exception as err:  # noqa: BLE001 -- one run's fault (out of memory, say) must not lose the others
+                traceback.print_exc()
+                why = f"{type(err).__name__}: {err}"
+                print(f"{entry.name}: failed ({why}); the call bundles what it saved and goes on", flush=True)
+                touched[entry.name] = {"finished": False, "error": why[:500], **(progress(run_dir) or {})}
+                continue
             touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
             if programs is not None:
                 touched[entry.name]["compiled_ahead_s"] = round(programs.compile_s, 1)

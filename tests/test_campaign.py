@@ -329,18 +329,42 @@ def test_train_starts_a_curriculum_run_from_its_sources_parameters_alone(tmp_pat
     (results / short.name / runs.PORTABLE).unlink()  # what a GPU call sees: only the carried parameters
     seen = []
 
-    class Handed(Exception):
-        pass
-
     def run(cfg, resume=None, deadline=None, programs=None):
         seen.append((cfg, resume))
-        raise Handed
+        return campaign.driver.Outcome(cfg.run.out, None, False)  # trained nothing, saved nothing
 
     monkeypatch.setattr(campaign.driver, "run", run)
-    with pytest.raises(Handed):
-        campaign.train([short, sparse_cur], 300, results, tmp_path / "lease")
+    campaign.train([short, sparse_cur], 300, results, tmp_path / "lease")
     ((cfg, resume),) = seen
     assert cfg.run.init_from == results / short.name and cfg.env.n_agents == 3 and resume is None
+
+
+def test_a_run_that_fails_loses_none_of_the_calls_other_runs(tmp_path, capsys, monkeypatch):
+    """A run that raises (out of GPU memory, say) is reported and recorded; the call goes on to the next run and
+    bundles every run's saved files, the failed one's checkpoint included, so that the next call resumes it."""
+    short, dense, *_ = campaign.expand(CURRICULUM)
+    failing = dense.name
+
+    def run(cfg, resume=None, deadline=None, programs=None):
+        name = cfg.run.out.name
+        _fake_run(cfg.run.out, 1 if name == failing else cfg.learner.num_updates, evaluated=name != failing)
+        if name == failing:
+            raise RuntimeError("RESOURCE_EXHAUSTED: out of memory")
+        return campaign.driver.Outcome(cfg.run.out, None, True)
+
+    monkeypatch.setattr(campaign.driver, "run", run)
+    results = tmp_path / "results"
+    # The failing run first: the one after it still trains.
+    (bundle,) = campaign.train([dense, short], 300, results, tmp_path / "lease", compile_ahead=False)
+    out = capsys.readouterr()
+    assert f"{failing}: failed (RuntimeError: RESOURCE_EXHAUSTED: out of memory)" in out.out
+    assert "Traceback" in out.err
+    campaign.unpack(bundle, results)
+    (call,) = runs.read_rows(results / campaign.CALLS)
+    assert call["runs"][failing]["error"] == "RuntimeError: RESOURCE_EXHAUSTED: out of memory"
+    assert call["runs"][failing]["finished"] is False and call["runs"][short.name]["finished"] is True
+    assert campaign.finished(results / short.name, short)
+    assert campaign.progress(results / failing)["update"] == 1 and (results / failing / runs.PORTABLE).is_file()
 
 
 def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(tmp_path):

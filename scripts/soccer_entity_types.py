@@ -47,13 +47,16 @@ def main() -> None:
     parser.add_argument("--types", choices=("on", "off", "both"), default="both")
     parser.add_argument("--total-steps", type=int, default=None, help="default: the CPU preset's")
     parser.add_argument("--updates-per-call", type=int, default=4)
+    parser.add_argument(
+        "--num-minibatches", type=int, default=2, help="default: 2, the CPU preset's until 2026-12-22 (now 4)"
+    )
     parser.add_argument("--episodes", type=int, default=64, help="evaluation episodes per colour")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/soccer_entity_types.json"))
     args = parser.parse_args()
     cfg = config.preset("ppo", "cpu")
     steps = args.total_steps or cfg.learner.total_steps
-    learner = dataclasses.replace(cfg.learner, total_steps=steps)
+    learner = dataclasses.replace(cfg.learner, total_steps=steps, num_minibatches=args.num_minibatches)
     cfg = dataclasses.replace(cfg, learner=learner, run=dataclasses.replace(cfg.run, seed=args.seed))
     arms = {"on": True, "off": False} if args.types == "both" else {args.types: args.types == "on"}
     results = {}

@@ -471,10 +471,6 @@ def train(
             estimate = max(estimate, _size(run_dir))
             if outcome.signal is not None:
                 break
-        if ahead is not None and ahead.thread.is_alive():  # wait no later than the deadline, then leave it
-            ahead.thread.join(timeout=max(0.0, deadline - time.monotonic()))
-            if ahead.thread.is_alive():
-                print(f"{ahead.name}: left compiling ahead (a daemon thread) at the call's end", flush=True)
         if not touched:
             if held:
                 print(f"nothing trained: the {held} unfinished runs wait (above)", flush=True)
@@ -490,7 +486,11 @@ def train(
             "runs": touched,
         }
         return write_bundle(scratch, list(touched), call, bundle_out, started)
-    finally:
+    finally:  # after the bundle: a compile ahead whose run did not start may finish, up to the deadline
+        if ahead is not None and ahead.thread.is_alive():
+            ahead.thread.join(timeout=max(0.0, deadline - time.monotonic()))
+            if ahead.thread.is_alive():
+                print(f"{ahead.name}: left compiling ahead (a daemon thread) at the call's end", flush=True)
         if work is None:
             shutil.rmtree(scratch, ignore_errors=True)
 

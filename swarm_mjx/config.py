@@ -134,20 +134,21 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
-            # 2 min 28 s on two free CPU cores, video included (README, 2026-12-21): 4 agents (soccer 2 v 2),
-            # 50-step episodes, ~100k env steps at the sparse GNN's ~1,500 env steps/s there, two epochs of two
-            # minibatches.
+            # 6 min 23 s on two free CPU cores, video included (README, 2026-12-22): 4 agents (soccer 2 v 2),
+            # 50-step episodes, 393,216 env steps at the sparse GNN's ~1,350 env steps/s there, two epochs of four
+            # minibatches: its greedy team beats random and scripted play in each of three seeds (RESULTS).
             env=EnvSpec(n_agents=4, episode_length=50),
             network=GNNConfig(hidden=64),
             learner=PPOConfig(
                 num_envs=64,
                 num_steps=32,
-                total_steps=64 * 32 * 48,
+                total_steps=64 * 32 * 192,
                 update_epochs=2,
-                num_minibatches=2,
+                num_minibatches=4,
                 learning_rate=1e-3,
             ),
-            # Sampled actions: this early, the greedy argmax is one fixed direction (agents pinned to a wall).
+            # Sampled actions: a greedy self-play game sets one deterministic policy against itself and is mostly
+            # a draw (eval.json); sampled play films more of the game.
             run=RunConfig(eval_episodes=32, video_policy="sampled"),
         ),
         "paper": Config(

@@ -134,7 +134,7 @@ PRESETS: dict[str, dict[str, Config]] = {
         "cpu": Config(
             "ppo",
             "cpu",
-            # 6 min 23 s on two free CPU cores, video included (README, 2026-12-22): 4 agents (soccer 2 v 2),
+            # 6.4-7.1 min on two free CPU cores, video included (README, 2026-12-22): 4 agents (soccer 2 v 2),
             # 50-step episodes, 393,216 env steps at the sparse GNN's ~1,350 env steps/s there, two epochs of four
             # minibatches: its greedy team beats random and scripted play in each of three seeds (RESULTS).
             env=EnvSpec(n_agents=4, episode_length=50),

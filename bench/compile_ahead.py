@@ -96,6 +96,12 @@ def _one(args) -> dict:
     return row
 
 
+def _run_cell(name: str, r: dict | None) -> str:
+    if r is None:
+        return f"{name}: not trained"
+    return f"{name}: compile {r['compile_s']} s, ahead {r['compile_ahead_s']} s, first chunk {r['first_chunk_s']} s"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--manifest", type=Path, help="a campaign manifest (default: the built-in smoke pair)")
@@ -128,14 +134,7 @@ def main() -> None:
             return json.loads(lines[-1][4:])
 
         def line(row: dict) -> str:
-            per = "  ".join(
-                f"{n}: compile {r['compile_s']} s, ahead {r['compile_ahead_s']} s, first chunk {r['first_chunk_s']} s"
-                if r
-                else f"{n}: not trained"
-                for n in names
-                for r in [row.get(n)]
-            )
-            return f"call {row['call_s']:7.1f} s  {per}"
+            return f"call {row['call_s']:7.1f} s  " + "  ".join(_run_cell(n, row.get(n)) for n in names)
 
         rows.add({"setting": setting}, f"{setting:>6}", line, measure)
     done = {r["setting"]: r for r in rows.rows if "error" not in r}

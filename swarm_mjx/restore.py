@@ -41,14 +41,13 @@ def load_seeds(run_dir: Path):
     zeros = template(learner, cfg.run.num_seeds)
     if runs.Checkpoints.has_any(run_dir):
         with runs.Checkpoints(run_dir) as ckpt:
-            state, _ = ckpt.restore_newest(zeros)
-        return env, learner.network, state.params, cfg
-    if (run_dir / runs.PORTABLE).is_file():
-        state, _ = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(zeros))
-        return env, learner.network, state.params, cfg
-    if (run_dir / runs.PARAMS).is_file():
-        params, _ = runs.load_params(run_dir / runs.PARAMS, zeros.params)
-        return env, learner.network, params, cfg
-    raise FileNotFoundError(
-        f"{run_dir} holds no checkpoint, no {runs.PORTABLE} and no {runs.PARAMS}: nothing to load parameters from"
-    )
+            params = ckpt.restore_newest(zeros)[0].params
+    elif (run_dir / runs.PORTABLE).is_file():
+        params = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(zeros))[0].params
+    elif (run_dir / runs.PARAMS).is_file():
+        params = runs.load_params(run_dir / runs.PARAMS, zeros.params)[0]
+    else:
+        raise FileNotFoundError(
+            f"{run_dir} holds no checkpoint, no {runs.PORTABLE} and no {runs.PARAMS}: nothing to load parameters from"
+        )
+    return env, learner.network, params, cfg

@@ -8,6 +8,7 @@
 # after every step.
 #   PART=1: #15: coverage-30 sparse, the new default beside it with bfloat16; soccer-20 sparse acc beside
 #           acc-hidden; psi alone in both layouts; dense fast; the entity kernels alone (32 pairs, then 64).
+#   PART=rest: PART=1 without its first step (after a PART=combo call on the same session's card).
 #   PART=combo: for a budget that holds one call: coverage-30 sparse hidden beside hidden-bf16, then the
 #           campaign (the ladder) with the time left, its bundles into $OUT.
 #   PART=2: #19, bench/sessions/2026-12-23.sh's PART=2 (never run): coverage-100 and 300 with the Pallas
@@ -15,8 +16,8 @@
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
 . "$(dirname "$0")/steps.sh"
-if [ "$PART" = 1 ]; then
-  step cov_hidden 170 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc-hidden \
+if [ "$PART" = 1 ] || [ "$PART" = rest ]; then
+  [ "$PART" = rest ] || step cov_hidden 170 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/cov_hidden.json"
   step soccer_hidden 150 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc fast-pallas-acc-hidden \
     $Q --out "$W/soccer_hidden.json"

@@ -52,8 +52,9 @@ class GNNConfig:
     stays within a thread) or "fused" (the whole normaliser's scores one Pallas kernel per pass,
     ``swarm_mjx.nn.normaliser_pallas``: 0.93x). The same network and values; a matter of speed. "auto":
     "pallas-acc-hidden" where JAX runs on one GPU (on an H100, coverage-30 sparse, one process: 23.7k env steps/s
-    against 19.9k for "pallas-acc", 1.19x; on an H200 "pallas-acc" ran at 1.04x "pallas" and "pallas-dot" at
-    0.66x; "pallas" had replaced the XLA form, which spent minutes in XLA's autotuning of its reductions;
+    against 19.9k for "pallas-acc", 1.19x; soccer-20 sparse 47.8k against 38.7k, 1.24x; on an H200 "pallas-acc"
+    ran at 1.04x "pallas" and "pallas-dot" at 0.66x; "pallas" had replaced the XLA form, which spent minutes in
+    XLA's autotuning of its reductions;
     docs/BENCHMARKS.md, 2026-12-20 to 2026-12-22), else "xla" (on a CPU Pallas only interprets; over several
     GPUs the kernel's sharding is not measured)."""
 
@@ -61,7 +62,8 @@ class GNNConfig:
     """How the entity encoder and the agent-to-entity attention run: "xla" (the ``[N, M, hidden]`` encodings in
     memory) or "pallas" (``swarm_mjx.nn.entity_pallas``: fused kernels that recompute the encodings in the
     backward pass instead of storing them; float32 activations only). The same network and values; a matter of
-    speed, not yet measured on a GPU (so not the default)."""
+    speed, and slower: on an H100 (2026-12-22) the fused logits' gradient took 1.8-2.9x XLA's at 64 and 32 pairs a
+    block (128 do not fit a Hopper SM's shared memory), so not the default (docs/BENCHMARKS.md)."""
 
     @property
     def has_adaptive_normaliser(self) -> bool:

@@ -44,6 +44,7 @@ import io
 import itertools
 import json
 import shutil
+import subprocess
 import sys
 import tarfile
 import tempfile
@@ -256,6 +257,23 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(results / KEEP_IGNORE)  # atomic
     return sorted(kept)
+
+
+def tracked_unneeded(results: Path, kept: list[Path]) -> list[Path]:
+    """The checkpoints and parameters under ``results`` that git tracks but ``kept`` (``keep_needed``'s answer)
+    no longer holds: committed while their run was unfinished or a source was waited for, now only growing the
+    repository with every version committed. Sorted; empty where ``results`` is in no git work tree or git is
+    not installed (nothing to untrack)."""
+    try:
+        listed = subprocess.run(
+            ["git", "ls-files", "-z", "--", f"*/{runs.PORTABLE}", f"*/{runs.PARAMS}"],
+            cwd=results, capture_output=True, check=True,
+        ).stdout  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):  # no git, or not a work tree
+        return []
+    wanted = {p.resolve() for p in kept}
+    tracked = {(results / name).resolve(): results / name for name in listed.decode().split("\0") if name}
+    return sorted(path for resolved, path in tracked.items() if resolved not in wanted and path.is_file())
 
 
 def status_lines(entries: list[Entry], results: Path) -> list[str]:

@@ -511,3 +511,22 @@ def test_versus_report_leaves_out_a_soccer_run_without_checkpoint(tmp_path, caps
         f"{name}: left out of the versus table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here"
         in capsys.readouterr().out
     )
+
+
+def test_unpack_names_tracked_checkpoints_no_later_call_needs(tmp_path):
+    """A checkpoint committed while its run was unfinished stays tracked when the run finishes: ``tracked_unneeded``
+    names it (and nothing ``keep_needed`` keeps, nor untracked files), so that ``--unpack`` can say to untrack it."""
+    if shutil.which("git") is None:
+        return
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    results = tmp_path / "results"
+    _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # a finished source
+    _fake_run(results / dense.name, 1)  # unfinished: its checkpoint is kept
+    _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)  # finished, no source
+    assert campaign.tracked_unneeded(results, []) == []  # not a work tree: nothing to untrack
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    kept = campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results)
+    finished_checkpoint = results / sparse_cur.name / runs.PORTABLE
+    subprocess.run(["git", "-C", str(tmp_path), "add", "-f", *map(str, [*kept, finished_checkpoint])], check=True)
+    assert campaign.tracked_unneeded(results, kept) == [finished_checkpoint]
+    assert campaign.tracked_unneeded(results, [*kept, finished_checkpoint]) == []

@@ -14,7 +14,9 @@ from where the next --budget call continues. Commit results/. The checkpoints (r
 3 MB a seed) and a finished run's parameters alone (results/*/params.npz, about 1 MB a seed) are git-ignored but
 for what a later call needs, which --unpack re-includes in results/.gitignore: the parameters of finished
 curriculum sources and the checkpoints of unfinished runs (what is not committed stays on the machine that
-unpacks, and a later session's checkout lacks it); each run's progress.json keeps its counters. The GPU call sees
+unpacks, and a later session's checkout lacks it); it names with "git rm --cached" the ones committed earlier
+that no later call needs any more (a checkpoint stays tracked when its run finishes, and every committed version
+of it stays in the history); each run's progress.json keeps its counters. The GPU call sees
 only the checkpoints it carries: --carry prints them, one path a line (in the order the call takes the runs, at
 most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels), and the GPU call names them
 in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
@@ -80,8 +82,11 @@ def main(argv=None) -> int:
                 campaign.unpack(bundle, args.results)
             paths = {m.resolve() for m in (args.manifest, *HERE.glob("campaign*.json")) if m.is_file()}
             manifests = [campaign.load_manifest(m) for m in sorted(paths)]  # --manifest's, and every one of train/
-            for path in campaign.keep_needed(manifests, args.results):
+            kept = campaign.keep_needed(manifests, args.results)
+            for path in kept:
                 print(f"commit {path}: a later call needs it", flush=True)
+            for path in campaign.tracked_unneeded(args.results, kept):
+                print(f"git rm --cached {path}: no later call needs it (the file stays here)", flush=True)
         elif args.report:
             written = campaign.report(args.results, args.report_out)
             if args.versus is not None:

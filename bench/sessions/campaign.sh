@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The campaign (#16) as a GPU call that can follow another on the same warm machine:
+#   OUT=$OUT BUDGET=530 bash bench/sessions/campaign.sh       # carry .whl; MANIFEST= to change the grid
+# Each call's working tree is a fresh copy of the CPU machine's, so a second campaign call would find results/ as
+# it was before the first and train the same runs again; unpacking the first call's bundles on the CPU machine
+# takes longer than the 30 s a machine stays warm. So this script first unpacks, into the copy's results/, the
+# bundles that earlier calls on this machine left in .bundles/ (git-ignored: ignored files stay on a warm
+# machine between calls), oldest first; then trains for BUDGET seconds; then keeps this call's bundles in
+# .bundles/ as well. On the CPU machine, unpack every call's bundles in order, as usual: `--unpack` never rolls a
+# run back and logs a call once, so bundles unpacked again change nothing.
+set -u
+BUDGET=${BUDGET:-530}
+MANIFEST=${MANIFEST:-train/campaign-ladder.json}
+OUT=${OUT:?OUT must name the folder the call returns}
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax-cache}
+mkdir -p .bundles "$OUT"
+# a TERM (the call's timeout) reaches the campaign too, which saves, bundles and exits; this shell then goes on
+# to keep the bundles instead of dying with it
+trap 'echo "signal: the campaign saves and bundles, then its bundles are kept"' TERM INT
+earlier=(.bundles/bundle-*.tar.gz)
+if [ -e "${earlier[0]}" ]; then
+  echo "unpacking ${#earlier[@]} bundles of earlier calls on this machine"
+  python3 train/campaign.py --unpack "${earlier[@]}" --manifest "$MANIFEST" || exit
+fi
+python3 train/campaign.py --budget "$BUDGET" --manifest "$MANIFEST" --bundle-out "$OUT"
+rc=$?
+cp "$OUT"/bundle-*.tar.gz .bundles/ 2>/dev/null
+exit $rc

@@ -25,13 +25,14 @@ PREFIX = "pretrained:"
 """``--init-from pretrained:NAME`` names a shipped policy rather than a path."""
 
 BY_SCENE = {
-    "coverage": "coverage-5-sparse-gpu",
+    "coverage": "coverage-5-sparse-cur-gpu",
     "formation": "formation-4-sparsemax-cpu",
     "soccer": "soccer-2v2-1m-cpu",
 }
 """A scene's name in place of a policy's: the shipped policy of that scene with the best measured result
-(docs/RESULTS.md: greedy success 0.87 at coverage-5 and 1.00 at formation-4, one seed each; soccer wins 0.38
-against the scripted team). Change an entry when a better policy of its scene is shipped."""
+(docs/RESULTS.md: greedy success 1.00 at coverage-5 and 0.45 at coverage-10 without retraining, against 0.91
+and 0.12 for coverage-5-sparse-gpu in the same program; 1.00 at formation-4; soccer wins 0.38 against the scripted
+team; one seed each). Change an entry when a better policy of its scene is shipped."""
 
 
 def folder() -> Path:

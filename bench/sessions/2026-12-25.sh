@@ -17,7 +17,7 @@
 . "$(dirname "$0")/steps.sh"
 KP="python3 bench/kernel_profile.py --num-envs 4096 --top 40 --trace-dir /tmp/kernel-trace"  # trace outside $W
 if [ "$PART" = 1 ]; then
-  step assign_check 150 python3 bench/assign_check.py --out "$W/assign_check.json"
+  step assign_check 200 python3 bench/assign_check.py --out "$W/assign_check.json"
   step kprof_hidden 150 $KP --scene coverage --attention sparse --setting fast-pallas-acc-hidden \
     --out "$W/kprof_hidden.json"
   rm -rf /tmp/kernel-trace  # large; the JSON holds the table

@@ -824,6 +824,19 @@ def _band(ax, x, mean, std, label: str) -> None:
     ax.fill_between(x, mean - std, mean + std, alpha=0.25)
 
 
+SUCCESS_LEVELS = (0.5, 0.8)
+"""The success rates whose first reaching the table reports (issue 16's ladder: env steps to 50% and 80%)."""
+
+
+def steps_to(ev: list[dict], level: float, key: str = "success_rate") -> int | None:
+    """The env steps of the first periodic evaluation whose ``key``, averaged over seeds, is at least
+    ``level``; None if none is."""
+    if not ev:
+        return None
+    mean, _ = _stat(ev, key)
+    return next((int(r["env_steps"]) for r, m in zip(ev, mean, strict=True) if m >= level), None)
+
+
 def _table_row(name: str, cfg: Config, folder: Path, ev: list[dict]) -> dict[str, Any]:
     meta = progress(folder) or {"env_steps": 0}
     row = {
@@ -837,20 +850,37 @@ def _table_row(name: str, cfg: Config, folder: Path, ev: list[dict]) -> dict[str
         for k in (row["outcome"], "reward_per_step"):
             mean, std = _stat(ev[-1:], k)
             row[k] = {"mean": float(mean[0]), "std": float(std[0])}
+        if row["outcome"] == "success_rate":  # this size's own env steps; the head start is the table's too
+            row["steps_to"] = {str(level): steps_to(ev, level) for level in SUCCESS_LEVELS}
     if (folder / "eval.json").is_file():
         row["final_eval_seed0"] = runs.read_json(folder / "eval.json")
     return row
 
 
 def _markdown(table: list[dict]) -> str:
-    """The table: per run, the last periodic greedy evaluation (mean ± std over seeds)."""
+    """The table: per run, the last periodic greedy evaluation (mean ± std over seeds) and the env steps to the
+    first evaluation at 50% and 80% mean success (a curriculum run's own, then with its earlier sizes')."""
+    levels = " / ".join(f"{level:.0%}" for level in SUCCESS_LEVELS)
     lines = [
-        "| run | seeds | env steps | outcome (last greedy eval) | rate, mean ± std over seeds | reward/step |",
-        "|---|---|---|---|---|---|",
+        "| run | seeds | env steps | outcome (last greedy eval) | rate, mean ± std over seeds | reward/step "
+        f"| env steps to {levels} mean success |",
+        "|---|---|---|---|---|---|---|",
     ]
 
     def cell(stat: dict | None) -> str:
         return "–" if stat is None else f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+    def reached(r: dict) -> str:
+        if "steps_to" not in r:
+            return "–"
+        head = r["head_start"]["env_steps"] if r.get("head_start") else 0
+
+        def one(steps: int | None) -> str:
+            if steps is None:
+                return "not reached"
+            return f"{steps:,}" + (f" ({steps + head:,.0f} in all)" if head > 0 else "")
+
+        return " / ".join(one(r["steps_to"][str(level)]) for level in SUCCESS_LEVELS)
 
     for r in table:
         key = r.get("outcome")
@@ -858,5 +888,5 @@ def _markdown(table: list[dict]) -> str:
         if r.get("head_start") and r["head_start"]["env_steps"] > 0:  # a curriculum run (zeros: from scratch)
             steps += f" (+ {r['head_start']['env_steps']:,.0f} at earlier sizes)"
         rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
-        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} |")
+        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} | {reached(r)} |")
     return "\n".join(lines) + "\n"

@@ -530,3 +530,22 @@ def test_unpack_names_tracked_checkpoints_no_later_call_needs(tmp_path):
     subprocess.run(["git", "-C", str(tmp_path), "add", "-f", *map(str, [*kept, finished_checkpoint])], check=True)
     assert campaign.tracked_unneeded(results, kept) == [finished_checkpoint]
     assert campaign.tracked_unneeded(results, [*kept, finished_checkpoint]) == []
+
+
+def test_the_table_gives_env_steps_to_50_and_80_percent_success():
+    """The first evaluation whose mean over seeds reaches each level, this size's steps and, for a curriculum
+    run, with its earlier sizes' as well; "not reached" where none does; none for soccer's outcomes."""
+    ev = [
+        {"env_steps": s, "success_rate": rates, "reward_per_step": [0.0, 0.0]}
+        for s, rates in ((0, [0.0, 0.2]), (100, [0.9, 0.2]), (200, [0.6, 0.5]), (300, [1.0, 0.7]))
+    ]
+    assert [campaign.steps_to(ev, level) for level in (0.5, 0.8, 0.9)] == [100, 300, None]  # means .55, .55, .85
+    assert campaign.steps_to([], 0.5) is None
+    cfg = campaign.config.preset("ppo", "smoke")
+    row = {**campaign._table_row("coverage-5-sparse-cur", cfg, Path("nowhere"), ev), "head_start": {"env_steps": 50}}
+    assert row["steps_to"] == {"0.5": 100, "0.8": 300}
+    assert "| 100 (150 in all) / 300 (350 in all) |" in campaign._markdown([row])
+    row = {**campaign._table_row("coverage-5-sparse", cfg, Path("nowhere"), ev[:2]), "head_start": None}
+    assert campaign._markdown([row]).endswith("| 100 / not reached |\n")
+    soccer = [{"env_steps": 0, "draw": [1.0], "reward_per_step": [0.0]}]
+    assert "steps_to" not in campaign._table_row("soccer-4-sparse", cfg, Path("nowhere"), soccer)

@@ -602,8 +602,12 @@ def rerun(names: list[str], results: Path, entries: list[Entry]) -> list[Path]:
         raise ValueError(f"rerun: no folder in {results} for {missing}")
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     moved = []
-    for name in names:
+    for name in dict.fromkeys(names):  # a name given twice moves once
         dst = results / ARCHIVE / f"{name}-{stamp}"
+        for k in itertools.count(2):  # archived in the same second before: a new folder, never one inside it
+            if not dst.exists():
+                break
+            dst = results / ARCHIVE / f"{name}-{stamp}-{k}"
         dst.parent.mkdir(parents=True, exist_ok=True)
         shutil.move(results / name, dst)
         moved.append(dst)

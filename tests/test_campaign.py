@@ -419,6 +419,13 @@ def test_rerun_moves_a_run_aside_so_it_trains_again(tmp_path):
     assert archived.parent == results / campaign.ARCHIVE and archived.name.startswith(short.name + "-")
     assert (archived / "eval.json").is_file() and not (results / short.name).exists()
     assert campaign.status_lines(entries, results)[0].startswith(f"todo  {short.name}")
+    # Trained and archived again within the same second, and a name given twice: a folder of its own each time,
+    # beside the first, never inside it.
+    for _ in range(2):
+        _fake_run(results / short.name, short.cfg.learner.num_updates, checkpoint=False, evaluated=True)
+        (again,) = campaign.rerun([short.name, short.name], results, entries)
+        assert again.parent == results / campaign.ARCHIVE and (again / "eval.json").is_file()
+    assert len(list((results / campaign.ARCHIVE).iterdir())) == 3 and not list(archived.glob(f"{short.name}*"))
 
 
 def test_carry_paths_in_train_order_within_limits(tmp_path, capsys):

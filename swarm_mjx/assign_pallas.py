@@ -12,8 +12,10 @@ on chip. For ``MAX_N < n <= MAX_N_SEARCH`` (512) the *search* kernel (``_search_
 run in XLA, vectorised over the batch (``assign._sanitize`` and ``assign._presolve``, the JAX version's own
 code), and the kernel runs only step 4, reading each scanned row by a dynamic-slice load, its state ``[N]``
 vectors only (a 512 x 512 block would not fit on chip). Both kernels share step 4 (``_search_free_rows``).
-The search kernel is verified on the CPU only (interpret mode, and lowering to a Triton module): it has never
-been compiled by Triton nor timed, so it is no default (``EnvConfig.assignment_solver``).
+The search kernel's results are verified on the CPU only (interpret mode, and lowering to a Triton module). On
+one H100 (2026-12-22) Triton compiled it and coverage-300 stepped at 2.53x JaxMARL-300 (docs/BENCHMARKS.md), but
+its compiled results have not been checked against scipy yet (``bench/assign_check.py``), so it is no default
+(``EnvConfig.assignment_solver``).
 
 Algorithm (per program of the on-chip kernel; the search kernel does step 4)
 ----------------------------------------------------------------------------
@@ -69,7 +71,8 @@ register pressure at ``N = 64`` (a 64 x 64 float32 block is 16 KiB per program),
 (``NUM_WARPS``), and the speed (target: >= 5M solves/s for 30 x 30 at B = 4096). The search kernel (its
 ``(N, N)`` block spec only a pointer, every load ``(1, N)`` or ``(N,)``; ``SEARCH_NUM_WARPS`` a guess) is
 in the same state: its results checked in interpret mode, its lowering to a Triton module at ``n = 300``;
-never compiled by Triton, run on a GPU or timed.
+compiled by Triton and timed on one H100 (2026-12-22; ``SEARCH_NUM_WARPS`` untuned), its compiled results not
+yet checked.
 """
 
 from __future__ import annotations
@@ -344,7 +347,7 @@ def assignment_cost_pallas(
     Args:
       cost: ``[B, n, n]`` real array, ``1 <= n <= MAX_N_SEARCH`` (512): the on-chip kernel for
         ``n <= MAX_N`` (64), above it the search kernel (presolve in XLA, the shortest-augmenting-path phase
-        in the kernel; verified on the CPU only, never compiled by Triton or timed).
+        in the kernel; its results verified in interpret mode only, timed on one H100).
       v_init: ``[B, n]`` column duals to warm-start from (a previous solve's), or None for cold solves; a
         member whose duals hold any NaN/inf is solved cold.
       interpret: run the kernel in Pallas interpret mode (on any backend); None: on the CPU only

@@ -100,13 +100,16 @@ class EnvConfig:
     assignment_impl: str = "auto"
     """The optimal assignment's solver: 'jax' (``swarm_mjx.assign``, a ``lax.while_loop``; portable) or
     'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 512: the whole solve on
-    chip for n <= 64, above that a presolve in XLA and the search kernel, verified on the CPU only, never
-    compiled by Triton or timed; Pallas interpret mode where the default backend is the CPU). The same
-    optimum either way; ``assignment_unroll`` applies to 'jax' only. 'auto' (default;
-    ``EnvConfig.assignment_solver``): 'pallas' where JAX runs on one GPU and n <= 64 (the timed kernel), else
-    'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one process) the env stepped at
-    1.815M env steps/s with 'pallas' against 0.779M with 'jax' (docs/BENCHMARKS.md); over several GPUs the
-    kernel's custom call is not partitioned by GSPMD (not measured), and on the CPU it only interprets."""
+    chip for n <= 64, above that a presolve in XLA and the search kernel; Pallas interpret mode where the
+    default backend is the CPU). The same optimum either way, as far as checked: against scipy in interpret
+    mode (tests/test_assign_pallas.py), not yet compiled on a GPU (``bench/assign_check.py`` does that);
+    ``assignment_unroll`` applies to 'jax' only. 'auto' (default; ``EnvConfig.assignment_solver``): 'pallas'
+    where JAX runs on one GPU and n <= 64, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one
+    process) the env stepped at 1.815M env steps/s with 'pallas' against 0.779M with 'jax'; with the search
+    kernel (2026-12-22) coverage-300 stepped at 2.53x JaxMARL-300 and coverage-100 at 1.31x, where 'jax' had
+    made 0.57x and 0.40x (docs/BENCHMARKS.md); it becomes 'auto''s choice past n = 64 once the compiled check
+    passes. Over several GPUs the kernel's custom call is not partitioned by GSPMD (not measured), and on the
+    CPU it only interprets."""
 
     def __post_init__(self):
         self.validate()  # every config that exists is a valid one (``dataclasses.replace`` included)

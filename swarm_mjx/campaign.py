@@ -34,7 +34,9 @@ One run trains its ``seeds`` seeds together (``vmap``), so its folder holds ever
 ``"curriculum": true`` with a list of ``n_agents``: each size after the first starts from the parameters the
 run of the size before it finished with (``--init-from``; the network does not depend on n), named
 ``<scene>-<n>-<network>-cur``; the first size is the plain run (shared with a grid entry that asks for it
-too). A run whose source is not finished waits for it.
+too); ``total_steps`` may then be a list, one per size. A run whose source is not finished waits for it. Runs
+are folders of ``results/`` by name, so two manifests that name the same run with the same config share it
+(the paper's grid continues the ladder's coverage curricula at n = 30).
 """
 
 from __future__ import annotations
@@ -128,17 +130,22 @@ def _entry(spec: dict[str, Any]) -> Entry:
 
 
 def _curriculum(merged: dict[str, Any]) -> list[Entry]:
-    """A curriculum item's runs: per attention, the sizes in the manifest's order, each from the one before."""
+    """A curriculum item's runs: per attention, the sizes in the manifest's order, each from the one before;
+    ``total_steps`` one number for every size or a list of one per size."""
     ns = merged.get("n_agents")
     if not isinstance(ns, list) or len(ns) < 2:
         raise ValueError(f"manifest: a curriculum needs a list of two or more n_agents, got {ns!r}")
+    steps = merged.get("total_steps")
+    if isinstance(steps, list) and len(steps) != len(ns):
+        raise ValueError(f"manifest: a curriculum's total_steps list needs one per n_agents {ns}, got {steps}")
+    steps = steps if isinstance(steps, list) else [steps] * len(ns)
     attentions = merged["attention"] if isinstance(merged.get("attention"), list) else [merged.get("attention")]
     entries = []
     for attention in attentions:
         spec = merged if attention is None else {**merged, "attention": attention}
         previous = None
-        for n in ns:
-            entry = _entry({**spec, "n_agents": n})
+        for n, total in zip(ns, steps, strict=True):
+            entry = _entry({**spec, "n_agents": n, **({} if total is None else {"total_steps": total})})
             if previous is not None:
                 entry = Entry(f"{entry.name}-cur", entry.cfg, previous)
             entries.append(entry)
@@ -155,6 +162,8 @@ def expand(manifest: dict[str, Any]) -> list[Entry]:
         if merged.pop("curriculum", False):
             entries += _curriculum(merged)
             continue
+        if isinstance(merged.get("total_steps"), list):
+            raise ValueError('manifest: a list of total_steps (one per size) needs "curriculum": true')
         axes = {k: v for k, v in merged.items() if k in ("n_agents", "attention") and isinstance(v, list)}
         for values in itertools.product(*axes.values()):
             entries.append(_entry({**merged, **dict(zip(axes, values, strict=True))}))

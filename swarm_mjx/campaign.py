@@ -281,8 +281,8 @@ def tracked_unneeded(results: Path, kept: list[Path]) -> list[Path]:
     except (OSError, subprocess.CalledProcessError):  # no git, or not a work tree
         return []
     wanted = {p.resolve() for p in kept}
-    tracked = {(results / name).resolve(): results / name for name in listed.decode().split("\0") if name}
-    return sorted(path for resolved, path in tracked.items() if resolved not in wanted and path.is_file())
+    tracked = [results / name for name in listed.decode().split("\0") if name]
+    return sorted(p for p in tracked if p.resolve() not in wanted and p.is_file())
 
 
 def status_lines(entries: list[Entry], results: Path) -> list[str]:
@@ -883,23 +883,18 @@ def _markdown(table: list[dict]) -> str:
     def cell(stat: dict | None) -> str:
         return "–" if stat is None else f"{stat['mean']:.3f} ± {stat['std']:.3f}"
 
-    def reached(r: dict) -> str:
-        if "steps_to" not in r:
-            return "–"
-        head = r["head_start"]["env_steps"] if r.get("head_start") else 0
-
-        def one(steps: int | None) -> str:
-            if steps is None:
-                return "not reached"
-            return f"{steps:,}" + (f" ({steps + head:,.0f} in all)" if head > 0 else "")
-
-        return " / ".join(one(r["steps_to"][str(level)]) for level in SUCCESS_LEVELS)
+    def reached(steps: int | None, head: float) -> str:
+        if steps is None:
+            return "not reached"
+        return f"{steps:,}" + (f" ({steps + head:,.0f} in all)" if head > 0 else "")
 
     for r in table:
         key = r.get("outcome")
+        head = r["head_start"]["env_steps"] if r.get("head_start") else 0  # a curriculum run's earlier sizes
         steps = f"{r['env_steps']:,} / {r['total_steps']:,}"
-        if r.get("head_start") and r["head_start"]["env_steps"] > 0:  # a curriculum run (zeros: from scratch)
-            steps += f" (+ {r['head_start']['env_steps']:,.0f} at earlier sizes)"
+        if head > 0:  # a curriculum run (zeros: from scratch)
+            steps += f" (+ {head:,.0f} at earlier sizes)"
         rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
-        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} | {reached(r)} |")
+        to = " / ".join(reached(r["steps_to"][str(v)], head) for v in SUCCESS_LEVELS) if "steps_to" in r else "–"
+        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} | {to} |")
     return "\n".join(lines) + "\n"

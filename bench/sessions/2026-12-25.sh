@@ -5,10 +5,11 @@
 # search kernel put coverage-300 at 2.53x JaxMARL, but only its outputs' finiteness was checked on the GPU. One
 # call, most wanted first, each step cut to the time left of TOTAL_S (a call may run 600 s). Each step's log and
 # JSON land in a work folder packed into ONE tar in $OUT after every step.
-#   PART=1: #19 then #15: the compiled assignment kernels against scipy and along coverage rollouts
-#           (bench/assign_check.py; if it passes, assignment_solver may pick the search kernel past n = 64);
-#           the kernel profile of the default sparse update (pallas-acc-hidden), to say what holds it now;
-#           soccer-20 sparse with bfloat16 beside float32; formation-20 sparse and dense.
+#   PART=1: #15 first (training throughput is this turn's first priority): the kernel profile of the default
+#           sparse update (pallas-acc-hidden), to say what holds it now; then #19: the compiled assignment
+#           kernels against scipy and along coverage rollouts (bench/assign_check.py; if it passes,
+#           assignment_solver may pick the search kernel past n = 64); soccer-20 sparse with bfloat16 beside
+#           float32; formation-20 sparse and dense.
 #   PART=2: #19 after a passing check: the check again at n = 100 and 300 (so this call's log holds it), the
 #           scaling suite at n = 100 and 300 with the search kernel, and the main suite, JaxMARL beside them.
 #   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
@@ -17,10 +18,10 @@
 . "$(dirname "$0")/steps.sh"
 KP="python3 bench/kernel_profile.py --num-envs 4096 --top 40 --trace-dir /tmp/kernel-trace"  # trace outside $W
 if [ "$PART" = 1 ]; then
-  step assign_check 200 python3 bench/assign_check.py --out "$W/assign_check.json"
   step kprof_hidden 150 $KP --scene coverage --attention sparse --setting fast-pallas-acc-hidden \
     --out "$W/kprof_hidden.json"
   rm -rf /tmp/kernel-trace  # large; the JSON holds the table
+  step assign_check 200 python3 bench/assign_check.py --out "$W/assign_check.json"
   step soccer_bf16 130 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/soccer_bf16.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"

@@ -233,8 +233,11 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
     """Make what a later call of ``manifests`` needs committable, for only what is committed reaches a later
     session's checkout: (re)write ``results/.gitignore`` re-including
 
-    - the parameters alone (``params.npz``) of every finished curriculum source, written from its checkpoint where
-      only that is here (about 1 MB a seed): without them its curriculum runs are stranded in every other checkout;
+    - the parameters alone (``params.npz``) of every finished curriculum source that an unfinished run still starts
+      from, written from its checkpoint where only that is here (about 1 MB a seed): without them its curriculum
+      runs are stranded in every other checkout. Once every run it starts is finished it is no longer kept (each
+      committed version stays in git's history): the device's working tree holds 64 MiB, and the ladder's
+      sources alone came to 45 MB on 2026-12-22;
     - the checkpoint (``portable.npz``, about 3 MB a seed) of every unfinished run that has one: without it the
       run cannot continue in another checkout (``train`` never restarts it).
 
@@ -244,7 +247,8 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
     kept = set()
     for entries in manifests:
         by_name = {e.name: e for e in entries}
-        for source in sorted({e.source for e in entries if e.source is not None}):
+        waiting = {e.source for e in entries if e.source is not None and not finished(results / e.name, e)}
+        for source in sorted(waiting):
             folder = results / source
             if not source_finished(folder, source, by_name):
                 continue

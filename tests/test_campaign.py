@@ -393,15 +393,14 @@ def test_a_run_that_fails_loses_none_of_the_calls_other_runs(tmp_path, capsys, m
 
 def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(tmp_path):
     """Only committed files reach a later session's checkout: ``keep_needed`` re-includes (in ``results/
-    .gitignore``) the parameters of finished curriculum sources, written from the checkpoint where needed, and the
-    checkpoints of unfinished runs, nothing else; git reads the file as such."""
+    .gitignore``) the parameters of finished curriculum sources that an unfinished run starts from, written from
+    the checkpoint where needed, and the checkpoints of unfinished runs, nothing else; git reads the file as such.
+    A source whose runs have all finished is no longer kept."""
     short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
     results = tmp_path / "results"
     _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # a finished source
     _fake_run(results / dense.name, 1)  # a source, unfinished
-    _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)  # finished, no source
-    runs.save_params_only(results / sparse_cur.name / runs.PORTABLE, results / sparse_cur.name / runs.PARAMS)
-    kept = campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results)
+    kept = campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results)  # sparse_cur waits on short
     # The finished source's parameters (written from its checkpoint) and the unfinished run's checkpoint.
     assert kept == [results / dense.name / runs.PORTABLE, results / short.name / runs.PARAMS]
     assert kept[1].is_file() and not (results / dense.name / runs.PARAMS).exists()
@@ -427,6 +426,12 @@ def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(t
     ).stdout.split()
     assert ignored == [f"results/{sparse_cur.name}/{runs.PARAMS}", f"results/{sparse_cur.name}/{runs.PORTABLE}"]
     assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
+    # Once the only run it starts has finished, the source's parameters are no longer kept (only tracked ones
+    # would stay, for tracked_unneeded to name); the unfinished run's checkpoint still is.
+    _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)
+    runs.save_params_only(results / sparse_cur.name / runs.PORTABLE, results / sparse_cur.name / runs.PARAMS)
+    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == [kept[0]]
+    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur], [short, sparse_cur]], results) == [kept[0]]
 
 
 def test_rerun_moves_a_run_aside_so_it_trains_again(tmp_path):

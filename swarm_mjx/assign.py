@@ -58,8 +58,8 @@ of a similar matrix ended with) and ``u = min_j (c - v)``, which is dual feasibl
 then runs step 3 and the loop as above: the same optimum, fewer loop trips where the matching changed
 little (coverage-30 along MJX rollouts: 66.7 -> 21.7 trips per solve; ``bench/assign_trips.py``).
 
-The same method as one Pallas kernel (one program per matrix, the loops inside it, n <= 64):
-``swarm_mjx.assign_pallas``, which reuses ``_arr_round`` with a gather-free ``take``.
+The same method as one Pallas kernel (one program per matrix, the loops inside it; n <= 64 on chip, n <= 512
+with the search kernel): ``swarm_mjx.assign_pallas``, which reuses ``_arr_round`` with a gather-free ``take``.
 
 Shapes / dtypes
 ---------------

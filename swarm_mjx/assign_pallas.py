@@ -12,10 +12,10 @@ on chip. For ``MAX_N < n <= MAX_N_SEARCH`` (512) the *search* kernel (``_search_
 run in XLA, vectorised over the batch (``assign._sanitize`` and ``assign._presolve``, the JAX version's own
 code), and the kernel runs only step 4, reading each scanned row by a dynamic-slice load, its state ``[N]``
 vectors only (a 512 x 512 block would not fit on chip). Both kernels share step 4 (``_search_free_rows``).
-The search kernel's results are verified on the CPU only (interpret mode, and lowering to a Triton module). On
-one H100 (2026-12-22) Triton compiled it and coverage-300 stepped at 2.53x JaxMARL-300 (docs/BENCHMARKS.md), but
-its compiled results have not been checked against scipy yet (``bench/assign_check.py``), so it is no default
-(``EnvConfig.assignment_solver``).
+Both kernels' results match scipy's optimum in interpret mode on the CPU (tests/test_assign_pallas.py) and,
+compiled by Triton on one H100 (2026-12-22, ``bench/assign_check.py``), at n = 5, 30, 64, 65, 100 and 300 and
+along coverage-30 and -100 rollouts. There coverage-300 stepped at 2.53x JaxMARL-300 (docs/BENCHMARKS.md); both
+kernels are the default on one GPU (``EnvConfig.assignment_solver``).
 
 Algorithm (per program of the on-chip kernel; the search kernel does step 4)
 ----------------------------------------------------------------------------

@@ -101,14 +101,15 @@ class EnvConfig:
     """The optimal assignment's solver: 'jax' (``swarm_mjx.assign``, a ``lax.while_loop``; portable) or
     'pallas' (``swarm_mjx.assign_pallas``, one kernel with one program per solve, n <= 512: the whole solve on
     chip for n <= 64, above that a presolve in XLA and the search kernel; Pallas interpret mode where the
-    default backend is the CPU). The same optimum either way, as far as checked: against scipy in interpret
-    mode (tests/test_assign_pallas.py), not yet compiled on a GPU (``bench/assign_check.py`` does that);
+    default backend is the CPU). The same optimum either way: checked against scipy in interpret mode
+    (tests/test_assign_pallas.py) and, compiled on one H100 (2026-12-22, ``bench/assign_check.py``), over random,
+    tied and degenerate matrices at n = 5, 30, 64, 65, 100 and 300 and along coverage-30 and -100 rollouts;
     ``assignment_unroll`` applies to 'jax' only. 'auto' (default; ``EnvConfig.assignment_solver``): 'pallas'
-    where JAX runs on one GPU and n <= 64, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one
+    where JAX runs on one GPU and n <= 512, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one
     process) the env stepped at 1.815M env steps/s with 'pallas' against 0.779M with 'jax'; with the search
     kernel (2026-12-22) coverage-300 stepped at 2.53x JaxMARL-300 and coverage-100 at 1.31x, where 'jax' had
-    made 0.57x and 0.40x (docs/BENCHMARKS.md); it becomes 'auto''s choice past n = 64 once the compiled check
-    passes. Over several GPUs the kernel's custom call is not partitioned by GSPMD (not measured), and on the
+    made 0.57x and 0.40x (docs/BENCHMARKS.md). Over several GPUs the kernel's custom call is not partitioned
+    by GSPMD (not measured), and on the
     CPU it only interprets."""
 
     def __post_init__(self):
@@ -146,12 +147,12 @@ class EnvConfig:
 
     def assignment_solver(self, n: int, backend: str | None = None) -> str:
         """``assignment_impl`` with 'auto' resolved for an ``n x n`` assignment on ``backend`` (default: the one
-        JAX runs on now): 'pallas' on a GPU when JAX sees one device and ``n <= assign_pallas.MAX_N`` (64), else
-        'jax'. An explicit 'pallas' holds up to ``assign_pallas.MAX_N_SEARCH`` (512; the untimed search kernel
-        past 64), beyond which the solve raises ValueError at trace time."""
+        JAX runs on now): 'pallas' on a GPU when JAX sees one device and ``n <= assign_pallas.MAX_N_SEARCH``
+        (512: the on-chip kernel up to 64, the search kernel past it), else 'jax'. An explicit 'pallas' past
+        512 raises ValueError at trace time."""
         if self.assignment_impl != "auto":
             return self.assignment_impl
-        return "pallas" if one_gpu(backend) and n <= assign_pallas.MAX_N else "jax"
+        return "pallas" if one_gpu(backend) and n <= assign_pallas.MAX_N_SEARCH else "jax"
 
     @property
     def timestep(self) -> float:

@@ -598,12 +598,12 @@ def test_unrolls_auto_is_per_backend_and_explicit_values_stay():
 
 
 def test_assignment_solver_auto_is_the_kernel_on_one_gpu_only():
-    """'auto' (the default) picks the Pallas kernel on a GPU (this process sees one device) for n <= 64 and the
-    portable while-loop solver on the CPU or past the kernel's size; a solver named is kept everywhere."""
+    """'auto' (the default) picks a Pallas kernel on a GPU (this process sees one device) for n <= 512 (the on-chip
+    one to 64, the search one past it) and the portable while-loop solver on the CPU or past the kernels' size;
+    a solver named is kept everywhere."""
     cfg = swarm_mjx.make("coverage", n_agents=3).config
     assert cfg.assignment_impl == "auto"
-    assert cfg.assignment_solver(30, "gpu") == "pallas"
-    assert cfg.assignment_solver(65, "gpu") == "jax"
+    assert [cfg.assignment_solver(n, "gpu") for n in (30, 65, 300, 512, 513)] == ["pallas"] * 4 + ["jax"]
     assert cfg.assignment_solver(30, "cpu") == "jax" == cfg.assignment_solver(30)  # JAX runs on the CPU here
     for impl in ("jax", "pallas"):
         named = dataclasses.replace(cfg, assignment_impl=impl)

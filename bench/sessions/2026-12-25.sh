@@ -10,8 +10,9 @@
 #           kernels against scipy and along coverage rollouts (bench/assign_check.py; if it passes,
 #           assignment_solver may pick the search kernel past n = 64); soccer-20 sparse with bfloat16 beside
 #           float32; formation-20 sparse and dense.
-#   PART=2: #19 after a passing check: the check again at n = 100 and 300 (so this call's log holds it), the
-#           scaling suite at n = 100 and 300 with the search kernel, and the main suite, JaxMARL beside them.
+#   PART=2: #19 with the kernels the default (assignment_check passed, 2026-12-22): the scaling suite at n = 300
+#           and 100 and the main suite, JaxMARL beside them; then formation-20's training rows (#15), cut in
+#           PART=1 while compiling.
 #   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -25,10 +26,9 @@ if [ "$PART" = 1 ]; then
   step soccer_bf16 130 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/soccer_bf16.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
-else
-  step assign_check 150 python3 bench/assign_check.py --sizes 100 300 --rollout-sizes 100 \
-    --out "$W/assign_check.json"
-  step scaling_kernel 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
-    --env-set "assignment_impl='pallas'" --out "$W/env_scaling_kernel.json"
-  step main 200 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"
+else  # the compiled check passed on 2026-12-22 (fourteenth session): "auto" now picks the kernels up to n = 512
+  step scaling 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
+    --out "$W/env_scaling.json"
+  step main 240 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"
+  step formation 150 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
 fi

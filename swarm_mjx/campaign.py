@@ -260,16 +260,37 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
             folder = results / e.name
             if (folder / runs.PORTABLE).is_file() and not finished(folder, e):
                 kept.add(folder / runs.PORTABLE)
-    lines = [
+    _write_keep_ignore(
+        results,
+        sorted(kept),
         "# written by swarm_mjx.campaign.keep_needed (train/campaign.py --unpack): what a later call needs, committed",
         "# so that any checkout can go on: finished curriculum sources' parameters, unfinished runs' checkpoints",
-        *(f"!/{p.relative_to(results).as_posix()}" for p in sorted(kept)),
-    ]
+    )
+    return sorted(kept)
+
+
+def _write_keep_ignore(results: Path, paths: list[Path], *comment: str) -> None:
+    """``results/.gitignore`` re-including ``paths`` (the top-level ``.gitignore`` ignores every checkpoint)."""
+    lines = [*comment, *(f"!/{p.relative_to(results).as_posix()}" for p in paths)]
     results.mkdir(parents=True, exist_ok=True)
     tmp = results / (KEEP_IGNORE + ".tmp")
     tmp.write_text("\n".join(lines) + "\n")
     tmp.replace(results / KEEP_IGNORE)  # atomic
-    return sorted(kept)
+
+
+def _git(results: Path, *args: str) -> bytes:
+    """``git args...`` run in ``results``; its stdout. OSError (no git) or CalledProcessError (not a work tree)."""
+    return subprocess.run(["git", *args], cwd=results, capture_output=True, check=True).stdout
+
+
+def _tracked_checkpoints(results: Path) -> list[Path] | None:
+    """The checkpoints and parameters under ``results`` that git tracks (sorted); None where ``results`` is in no
+    git work tree or git is not installed."""
+    try:
+        listed = _git(results, "ls-files", "-z", "--", f"*/{runs.PORTABLE}", f"*/{runs.PARAMS}")
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return sorted(results / name for name in listed.decode().split("\0") if name)
 
 
 def tracked_unneeded(results: Path, kept: list[Path]) -> list[Path]:
@@ -277,16 +298,82 @@ def tracked_unneeded(results: Path, kept: list[Path]) -> list[Path]:
     no longer holds: committed while their run was unfinished or a source was waited for, now only growing the
     repository with every version committed. Sorted; empty where ``results`` is in no git work tree or git is
     not installed (nothing to untrack)."""
-    try:
-        listed = subprocess.run(
-            ["git", "ls-files", "-z", "--", f"*/{runs.PORTABLE}", f"*/{runs.PARAMS}"],
-            cwd=results, capture_output=True, check=True,
-        ).stdout  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):  # no git, or not a work tree
-        return []
     wanted = {p.resolve() for p in kept}
-    tracked = [results / name for name in listed.decode().split("\0") if name]
-    return sorted(p for p in tracked if p.resolve() not in wanted and p.is_file())
+    return [p for p in _tracked_checkpoints(results) or [] if p.resolve() not in wanted and p.is_file()]
+
+
+TRIM_MARK = "swarm-mjx-device-trim.json"
+"""In the git directory (never committed, never carried): what ``trim_for_call`` untracked, for ``untrim``."""
+
+
+def _trim_mark(results: Path) -> Path:
+    return Path(_git(results, "rev-parse", "--absolute-git-dir").decode().strip()) / TRIM_MARK
+
+
+TRIM_LIMIT = 32 * 2**20
+"""``trim_for_call``'s default: MiB of checkpoints a call's tree keeps. On 2026-12-22 the rest of the tree was
+12 MiB and the slimmed wheels (``scripts/slim_mujoco_wheel.sh``) 15 MiB of the 64 a call carries."""
+
+
+def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_LIMIT) -> list[Path]:
+    """Make one GPU call's working tree carry only the committed checkpoints that call needs.
+
+    A device call carries every tracked file, and the working tree with the wheels may hold 64 MiB; the
+    checkpoints committed so that any checkout can go on (``keep_needed``) pass that as the grid grows. This
+    untracks (``git rm --cached``; the files stay here) every tracked checkpoint under ``results`` that
+    ``carry_paths(entries, results, limit_bytes)`` does not name (in any number: they are no carry list), and
+    rewrites ``results/.gitignore`` to re-include only those named, so that the rest neither travels nor shows
+    as untracked. It records what it did in the git directory; ``untrim`` (and ``--unpack``, which calls it) puts
+    the index and ``results/.gitignore`` back as committed. Returns the paths untracked. ValueError where the
+    tree is trimmed already or ``results`` is in no git work tree: commit nothing between the two."""
+    tracked = _tracked_checkpoints(results)
+    if tracked is None:
+        raise ValueError(f"{results} is in no git work tree (or git is not installed): nothing to trim")
+    mark = _trim_mark(results)
+    if mark.exists():
+        raise ValueError(f"the tree is trimmed already ({mark}); train/campaign.py --device-untrim first")
+    need = carry_paths(entries, results, limit_bytes, max_paths=len(entries) + 1)
+    wanted = {p.resolve() for p in need}
+    dropped = [p for p in tracked if p.resolve() not in wanted]
+    runs.write_json(mark, {"results": str(results.resolve()), "dropped": [str(p.resolve()) for p in dropped]})
+    _write_keep_ignore(
+        results,
+        [p for p in need if p.resolve().is_relative_to(results.resolve())],
+        "# written by swarm_mjx.campaign.trim_for_call (train/campaign.py --device-trim) for one GPU call: the",
+        "# committed version comes back with --device-untrim or --unpack; commit nothing in between",
+    )
+    try:
+        if dropped:
+            _git(results, "rm", "-q", "--cached", "--", *(str(p.resolve()) for p in dropped))
+    except BaseException:
+        untrim(results)  # as committed again, then the error
+        raise
+    return dropped
+
+
+def untrim(results: Path) -> list[Path]:
+    """Undo ``trim_for_call``: the index entries of the checkpoints it untracked and ``results/.gitignore`` as
+    committed (HEAD). Returns the paths tracked again; empty where the tree is not trimmed (or not in git)."""
+    try:
+        mark = _trim_mark(results)
+    except (OSError, subprocess.CalledProcessError):
+        return []
+    if not mark.exists():
+        return []
+    dropped = [Path(p) for p in json.loads(mark.read_text())["dropped"]]
+    ignore = (results / KEEP_IGNORE).resolve()  # absolute: git runs in results/
+    _git(results, "reset", "-q", "HEAD", "--", str(ignore), *map(str, dropped))
+    _git(results, "checkout", "HEAD", "--", str(ignore))
+    mark.unlink()
+    return dropped
+
+
+def travelling_bytes(path: Path) -> int:
+    """The bytes a device call copies from the git work tree holding ``path``: tracked files and untracked files
+    git does not ignore (the carried paths come on top)."""
+    root = Path(_git(path, "rev-parse", "--show-toplevel").decode().strip())
+    names = _git(root, "ls-files", "-z", "--cached", "--others", "--exclude-standard").decode().split("\0")
+    return sum((root / n).stat().st_size for n in dict.fromkeys(names) if n and (root / n).is_file())
 
 
 def status_lines(entries: list[Entry], results: Path) -> list[str]:

@@ -585,3 +585,47 @@ def test_the_table_gives_env_steps_to_50_and_80_percent_success():
     assert campaign._markdown([row]).endswith("| 100 / not reached |\n")
     soccer = [{"env_steps": 0, "draw": [1.0], "reward_per_step": [0.0]}]
     assert "steps_to" not in campaign._table_row("soccer-4-sparse", cfg, Path("nowhere"), soccer)
+
+
+def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_index(tmp_path, monkeypatch):
+    """A device call carries every tracked file: ``trim_for_call`` untracks the committed checkpoints the next call
+    does not need (within the limit), and hides them from git, the files staying here; ``untrim`` (``--unpack``
+    calls it) gives back the index and ``results/.gitignore`` as committed, so nothing is committed deleted."""
+    if shutil.which("git") is None:
+        return
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    monkeypatch.chdir(tmp_path)  # results/ relative, as train/campaign.py's default
+    entries, results = [short, dense, sparse_cur, dense_cur], Path("results")
+    (tmp_path / ".gitignore").write_text("results/*/portable.npz\nresults/*/params.npz\n")  # as the repository's
+    _fake_run(results / short.name, short.cfg.learner.num_updates, evaluated=True)  # a finished source
+    _fake_run(results / dense.name, 1)  # unfinished: its checkpoint is kept
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q", str(tmp_path)], check=True)
+    kept = campaign.keep_needed([entries], results)  # dense's checkpoint, short's parameters (sparse_cur waits)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "results"], check=True)
+
+    def tracked() -> list[str]:
+        return subprocess.run([*git, "ls-files", "results"], capture_output=True, text=True).stdout.split()
+
+    def status() -> str:
+        return subprocess.run([*git, "status", "--porcelain"], capture_output=True, text=True).stdout
+
+    before, committed_ignore = tracked(), (results / campaign.KEEP_IGNORE).read_text()
+    assert {p.as_posix() for p in kept} <= set(before)
+    total = campaign.travelling_bytes(results)
+    # The limit holds dense's checkpoint (the call's first run) but not short's parameters as well.
+    limit = (results / dense.name / runs.PORTABLE).stat().st_size
+    dropped = campaign.trim_for_call(entries, results, limit)
+    assert dropped == [results / short.name / runs.PARAMS] and dropped[0].is_file()  # untracked, still here
+    assert (
+        f"results/{short.name}/{runs.PARAMS}" not in tracked() and f"results/{dense.name}/{runs.PORTABLE}" in tracked()
+    )
+    others = [*git, "ls-files", "--others", "--exclude-standard"]  # ignored now: not travelling as untracked either
+    assert subprocess.run(others, capture_output=True, text=True).stdout == ""
+    assert campaign.travelling_bytes(results) < total - dropped[0].stat().st_size + 1024
+    with pytest.raises(ValueError, match="trimmed already"):
+        campaign.trim_for_call(entries, results, limit)
+    assert campaign.untrim(results) == [dropped[0].resolve()]
+    assert tracked() == before and (results / campaign.KEEP_IGNORE).read_text() == committed_ignore
+    assert status() == "" and campaign.untrim(results) == []  # as committed; a second untrim does nothing

@@ -1,6 +1,6 @@
 """Reproduce the paper as a campaign of runs that finishes across short GPU leases.
 
-python train/campaign.py --carry --manifest train/campaign-ladder.json     # on the CPU: checkpoints to carry
+python train/campaign.py --device-trim --manifest train/campaign-ladder.json   # on the CPU, before a GPU call
 python train/campaign.py --budget 540 --manifest train/campaign-ladder.json --bundle-out $OUT   # on the GPU
 python train/campaign.py --unpack bundle-20261215T220000Z.tar.gz                              # on the CPU
 python train/campaign.py --status --manifest train/campaign.json                              # what is left
@@ -16,10 +16,12 @@ for what a later call needs, which --unpack re-includes in results/.gitignore: t
 curriculum sources and the checkpoints of unfinished runs (what is not committed stays on the machine that
 unpacks, and a later session's checkout lacks it); it names with "git rm --cached" the ones committed earlier
 that no later call needs any more (a checkpoint stays tracked when its run finishes, and every committed version
-of it stays in the history); each run's progress.json keeps its counters. The GPU call sees
-only the checkpoints it carries: --carry prints them, one path a line (in the order the call takes the runs, at
-most 7 paths and --carry-limit-mib MiB, the 64 MiB a call carries less the wheels), and the GPU call names them
-in its carry list. A run whose checkpoint did not travel is skipped, not restarted.
+of it stays in the history); each run's progress.json keeps its counters. A GPU call carries every tracked
+file (64 MiB with the wheels): --device-trim untracks, for one call, the committed checkpoints the next --budget
+call of --manifest does not need (it keeps at most --carry-limit-mib MiB of them, in the order the call takes the
+runs); --device-untrim or the next --unpack tracks them again (commit nothing in between). --carry prints the
+same checkpoints as a carry list (at most 7 paths), for checkpoints that are not committed. A run whose
+checkpoint did not travel is skipped, not restarted.
 While a run trains, the call compiles the next run's programs in a background thread (--no-compile-ahead: each
 as it starts); the runs train the same either way, and compile_time vs compile_ahead_time in their metrics say
 what it spared. --rerun moves runs' folders to results/archive/ so that the next call trains them from scratch:
@@ -47,6 +49,15 @@ def main(argv=None) -> int:
     what.add_argument("--status", action="store_true", help="each run of --manifest: done or not, env steps")
     what.add_argument("--carry", action="store_true", help="the checkpoints the next --budget call needs, a line each")
     what.add_argument(
+        "--device-trim",
+        action="store_true",
+        help="before a GPU call: untrack the committed checkpoints the next --budget call of --manifest does not "
+        "need (at most --carry-limit-mib of them travel), so that the tree fits the call's 64 MiB",
+    )
+    what.add_argument(
+        "--device-untrim", action="store_true", help="after the call: the index as committed (--unpack does it too)"
+    )
+    what.add_argument(
         "--rerun",
         nargs="+",
         metavar="RUN",
@@ -57,8 +68,9 @@ def main(argv=None) -> int:
     p.add_argument(
         "--carry-limit-mib",
         type=float,
-        default=campaign.CARRY_LIMIT / 2**20,
-        help="with --carry: MiB of checkpoints at most (default: %(default)g; .whl takes 38 of the 64 MiB)",
+        default=None,
+        help=f"with --carry: MiB of checkpoints at most (default: {campaign.CARRY_LIMIT / 2**20:g}); with "
+        f"--device-trim: MiB of them the tree keeps (default: {campaign.TRIM_LIMIT / 2**20:g}; a call carries 64)",
     )
     p.add_argument("--bundle-out", type=Path, default=Path("."), help="where --budget writes its bundle ($OUT)")
     p.add_argument("--work", type=Path, default=None, help="run folders while training (default: a temp folder)")
@@ -77,7 +89,19 @@ def main(argv=None) -> int:
     if args.versus is not None and (not args.report or args.versus < 1):
         p.error("--versus EPISODES needs --report and EPISODES >= 1")
     try:
-        if args.unpack:
+        if args.unpack or args.device_untrim:
+            for path in campaign.untrim(args.results):
+                print(f"tracked again: {path}", flush=True)
+        if args.device_trim:
+            limit = campaign.TRIM_LIMIT if args.carry_limit_mib is None else int(args.carry_limit_mib * 2**20)
+            for path in campaign.trim_for_call(campaign.load_manifest(args.manifest), args.results, limit):
+                print(f"untracked for the call: {path}", flush=True)
+            mib = campaign.travelling_bytes(args.results) / 2**20
+            print(f"the work tree now carries {mib:.1f} MiB to a call (its carried paths, e.g. .whl, come on top; "
+                  "64 MiB in all); after the call: --device-untrim, or --unpack", flush=True)  # fmt: skip
+        elif args.device_untrim:
+            pass  # done above
+        elif args.unpack:
             for bundle in args.unpack:
                 campaign.unpack(bundle, args.results)
             paths = {m.resolve() for m in (args.manifest, *HERE.glob("campaign*.json")) if m.is_file()}
@@ -97,7 +121,7 @@ def main(argv=None) -> int:
             for folder in campaign.rerun(args.rerun, args.results, campaign.load_manifest(args.manifest)):
                 print(f"moved to {folder}; the next --budget call trains it from scratch", flush=True)
         elif args.carry:
-            limit = int(args.carry_limit_mib * 2**20)
+            limit = campaign.CARRY_LIMIT if args.carry_limit_mib is None else int(args.carry_limit_mib * 2**20)
             for path in campaign.carry_paths(campaign.load_manifest(args.manifest), args.results, limit):
                 print(path, flush=True)
         else:

@@ -310,6 +310,20 @@ def _trim_mark(results: Path) -> Path:
     return Path(_git(results, "rev-parse", "--absolute-git-dir").decode().strip()) / TRIM_MARK
 
 
+_GUARD = """#!/bin/sh
+# written by swarm_mjx.campaign.trim_for_call, removed by untrim: no commit while results/ is trimmed for a call
+if [ -e "{mark}" ]; then
+  echo "results/ is trimmed for a GPU call: python train/campaign.py --device-untrim (or --unpack) first" >&2
+  exit 1
+fi
+"""
+
+
+def _guard_hook(results: Path) -> Path:
+    """The repository's pre-commit hook (``core.hooksPath`` respected)."""
+    return results / _git(results, "rev-parse", "--git-path", "hooks/pre-commit").decode().strip()
+
+
 TRIM_LIMIT = 32 * 2**20
 """``trim_for_call``'s default: MiB of checkpoints a call's tree keeps. On 2026-12-22 the rest of the tree was
 12 MiB and the slimmed wheels (``scripts/slim_mujoco_wheel.sh``) 15 MiB of the 64 a call carries."""
@@ -335,7 +349,14 @@ def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_L
     need = carry_paths(entries, results, limit_bytes, max_paths=len(entries) + 1)
     wanted = {p.resolve() for p in need}
     dropped = [p for p in tracked if p.resolve() not in wanted]
-    runs.write_json(mark, {"results": str(results.resolve()), "dropped": [str(p.resolve()) for p in dropped]})
+    hook = _guard_hook(results)
+    guarded = not hook.exists()  # a hook of the repository's own is left alone (and the guard goes without)
+    record = {"results": str(results.resolve()), "dropped": [str(p.resolve()) for p in dropped]}
+    runs.write_json(mark, {**record, "guard": str(hook.resolve()) if guarded else None})
+    if guarded:  # a commit now would commit the untracking: refuse it until untrim
+        hook.parent.mkdir(parents=True, exist_ok=True)
+        hook.write_text(_GUARD.format(mark=mark))
+        hook.chmod(0o755)
     _write_keep_ignore(
         results,
         [p for p in need if p.resolve().is_relative_to(results.resolve())],
@@ -360,10 +381,14 @@ def untrim(results: Path) -> list[Path]:
         return []
     if not mark.exists():
         return []
-    dropped = [Path(p) for p in json.loads(mark.read_text())["dropped"]]
+    record = json.loads(mark.read_text())
+    dropped = [Path(p) for p in record["dropped"]]
     ignore = (results / KEEP_IGNORE).resolve()  # absolute: git runs in results/
     _git(results, "reset", "-q", "HEAD", "--", str(ignore), *map(str, dropped))
     _git(results, "checkout", "HEAD", "--", str(ignore))
+    guard = record.get("guard")
+    if guard and Path(guard).is_file() and Path(guard).read_text() == _GUARD.format(mark=mark):
+        Path(guard).unlink()
     mark.unlink()
     return dropped
 

@@ -626,6 +626,10 @@ def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_in
     assert campaign.travelling_bytes(results) < total - dropped[0].stat().st_size + 1024
     with pytest.raises(ValueError, match="trimmed already"):
         campaign.trim_for_call(entries, results, limit)
+    commit = [*git, "commit", "-q", "--allow-empty", "-m", "while trimmed"]
+    refused = subprocess.run(commit, capture_output=True, text=True)  # the guard hook: it would commit the trim
+    assert refused.returncode != 0 and "--device-untrim" in refused.stderr
     assert campaign.untrim(results) == [dropped[0].resolve()]
     assert tracked() == before and (results / campaign.KEEP_IGNORE).read_text() == committed_ignore
     assert status() == "" and campaign.untrim(results) == []  # as committed; a second untrim does nothing
+    assert subprocess.run(commit).returncode == 0  # the guard went with the trim

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The campaign (#16) as a GPU call that can follow another on the same warm machine:
 #   OUT=$OUT BUDGET=530 bash bench/sessions/campaign.sh       # carry .whl; MANIFEST= to change the grid
+# Before the first call, on the CPU machine: `python train/campaign.py --device-trim --manifest "$MANIFEST"` (the
+# tree keeps only the committed checkpoints the call needs, to fit the 64 MiB a call carries; --unpack untrims).
 # Each call's working tree is a fresh copy of the CPU machine's, so a second campaign call would find results/ as
 # it was before the first and train the same runs again; unpacking the first call's bundles on the CPU machine
 # takes longer than the 30 s a machine stays warm. So this script first unpacks, into the copy's results/, the

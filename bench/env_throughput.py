@@ -275,7 +275,7 @@ def suite_profile(steps, batch=4096, n=None, scene="coverage", only=None):
         costs = jax.random.uniform(jax.random.PRNGKey(0), (batch, n, n))
         rows.append(_assignment_alone("profile", "assignment alone (one solve per env)", costs))
         _print(rows[-1])
-        if n > assign_pallas.MAX_N:  # the same solves by the search kernel (untimed on a GPU so far)
+        if n > assign_pallas.MAX_N:  # the same solves by the search kernel
             name, solve = "assignment alone, pallas (the search kernel)", assign_pallas.assignment_cost_pallas
             rows.append(_assignment_alone("profile", name, costs, solve=lambda c, v: solve(c, v)[1]))
             _print(rows[-1])
@@ -294,9 +294,10 @@ def _coverage_variants(base) -> dict:
         },
         "MJX contacts, max_geom_pairs 60, condim 1": {"contact": "mjx", "max_geom_pairs": 60},
         "nearest-agent reward instead of assignment": {"env": _NearestCoverage(base)},
+        # since 2026-12-22 'auto' picks the Pallas kernels on one GPU up to n = 512: the while loop beside them
         **(
-            {"assignment_impl='pallas' (the search kernel past n = 64)": {"assignment_impl": "pallas"}}
-            if base.n_agents > assign_pallas.MAX_N
+            {"assignment_impl='jax' (the portable while loop)": {"assignment_impl": "jax"}}
+            if base.n_agents <= assign_pallas.MAX_N_SEARCH
             else {}
         ),
     }

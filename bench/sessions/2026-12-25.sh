@@ -13,6 +13,8 @@
 #   PART=2: #19 with the kernels the default (assignment_check passed, 2026-12-22): the scaling suite at n = 300
 #           and 100 and the main suite, JaxMARL beside them; then formation-20's training rows (#15), cut in
 #           PART=1 while compiling.
+#   PART=3: #19 item 3: the env profile (one stage changed at a time: substeps, contacts, the Jacobian,
+#           auto-reset) of soccer-20 and formation-20 at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
 #   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -26,6 +28,10 @@ if [ "$PART" = 1 ]; then
   step soccer_bf16 130 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/soccer_bf16.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
+elif [ "$PART" = 3 ]; then  # #19 item 3: what holds soccer-20 and formation-20 under JaxMARL at B = 4096
+  EP="python3 bench/env_throughput.py --suites profile --profile-batch 4096 --steps 50"
+  step profile_soccer 250 $EP --profile-scene soccer --out "$W/env_profile_soccer.json"
+  step profile_formation 250 $EP --profile-scene formation --out "$W/env_profile_formation.json"
 else  # the compiled check passed on 2026-12-22 (fourteenth session): "auto" now picks the kernels up to n = 512
   step scaling 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
     --out "$W/env_scaling.json"

@@ -338,8 +338,9 @@ def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_L
     ``carry_paths(entries, results, limit_bytes)`` does not name (in any number: they are no carry list), and
     rewrites ``results/.gitignore`` to re-include only those named, so that the rest neither travels nor shows
     as untracked. It records what it did in the git directory; ``untrim`` (and ``--unpack``, which calls it) puts
-    the index and ``results/.gitignore`` back as committed. Returns the paths untracked. ValueError where the
-    tree is trimmed already or ``results`` is in no git work tree: commit nothing between the two."""
+    the index back as committed and ``results/.gitignore`` as it was; between the two a pre-commit hook refuses
+    commits, which would commit the untracking (where the repository has no hook of its own). Returns the paths
+    untracked. ValueError where the tree is trimmed already or ``results`` is in no git work tree."""
     tracked = _tracked_checkpoints(results)
     if tracked is None:
         raise ValueError(f"{results} is in no git work tree (or git is not installed): nothing to trim")
@@ -351,7 +352,12 @@ def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_L
     dropped = [p for p in tracked if p.resolve() not in wanted]
     hook = _guard_hook(results)
     guarded = not hook.exists()  # a hook of the repository's own is left alone (and the guard goes without)
-    record = {"results": str(results.resolve()), "dropped": [str(p.resolve()) for p in dropped]}
+    ignore = results / KEEP_IGNORE
+    record = {
+        "results": str(results.resolve()),
+        "dropped": [str(p.resolve()) for p in dropped],
+        "ignore_before": ignore.read_text() if ignore.is_file() else None,  # put back as it was by untrim
+    }
     runs.write_json(mark, {**record, "guard": str(hook.resolve()) if guarded else None})
     if guarded:  # a commit now would commit the untracking: refuse it until untrim
         hook.parent.mkdir(parents=True, exist_ok=True)
@@ -373,8 +379,9 @@ def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_L
 
 
 def untrim(results: Path) -> list[Path]:
-    """Undo ``trim_for_call``: the index entries of the checkpoints it untracked and ``results/.gitignore`` as
-    committed (HEAD). Returns the paths tracked again; empty where the tree is not trimmed (or not in git)."""
+    """Undo ``trim_for_call``: the index entries of the checkpoints it untracked as committed (HEAD), and
+    ``results/.gitignore`` as it was before. Returns the paths tracked again; empty where the tree is not
+    trimmed (or not in git)."""
     try:
         mark = _trim_mark(results)
     except (OSError, subprocess.CalledProcessError):
@@ -383,9 +390,13 @@ def untrim(results: Path) -> list[Path]:
         return []
     record = json.loads(mark.read_text())
     dropped = [Path(p) for p in record["dropped"]]
-    ignore = (results / KEEP_IGNORE).resolve()  # absolute: git runs in results/
-    _git(results, "reset", "-q", "HEAD", "--", str(ignore), *map(str, dropped))
-    _git(results, "checkout", "HEAD", "--", str(ignore))
+    if dropped:
+        _git(results, "reset", "-q", "HEAD", "--", *map(str, dropped))  # their index entries as committed
+    ignore, before = results / KEEP_IGNORE, record["ignore_before"]
+    if before is None:
+        ignore.unlink(missing_ok=True)
+    else:
+        ignore.write_text(before)
     guard = record.get("guard")
     if guard and Path(guard).is_file() and Path(guard).read_text() == _GUARD.format(mark=mark):
         Path(guard).unlink()

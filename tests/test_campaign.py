@@ -633,3 +633,8 @@ def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_in
     assert tracked() == before and (results / campaign.KEEP_IGNORE).read_text() == committed_ignore
     assert status() == "" and campaign.untrim(results) == []  # as committed; a second untrim does nothing
     assert subprocess.run(commit).returncode == 0  # the guard went with the trim
+    edited = committed_ignore + "# an edit not committed yet\n"  # untrim gives back the file as it was, not HEAD's
+    (results / campaign.KEEP_IGNORE).write_text(edited)
+    campaign.trim_for_call(entries, results, limit)
+    campaign.untrim(results)
+    assert (results / campaign.KEEP_IGNORE).read_text() == edited and tracked() == before

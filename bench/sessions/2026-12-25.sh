@@ -36,5 +36,8 @@ else  # the compiled check passed on 2026-12-22 (fourteenth session): "auto" now
   step scaling 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
     --out "$W/env_scaling.json"
   step main 240 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"
-  step formation 150 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
+  # sparse with the kernel the default picks on one GPU (`fast` alone was cut twice while compiling), dense apart
+  step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \
+    --out "$W/formation_sparse.json"
+  step formation_dense 100 $TT --scenes formation --attentions dense --settings fast $Q --out "$W/formation_dense.json"
 fi

@@ -10,9 +10,9 @@
 #           kernels against scipy and along coverage rollouts (bench/assign_check.py; if it passes,
 #           assignment_solver may pick the search kernel past n = 64); soccer-20 sparse with bfloat16 beside
 #           float32; formation-20 sparse and dense.
-#   PART=2: #19 with the kernels the default (assignment_check passed, 2026-12-22): the scaling suite at n = 300
-#           and 100 and the main suite, JaxMARL beside them; then formation-20's training rows (#15), cut in
-#           PART=1 while compiling.
+#   PART=2: #19 with the kernels the default (assignment_check passed, 2026-12-22): the check at n = 512, the
+#           scaling suite at n = 300 and 100 and the main suite, JaxMARL beside them; then formation-20's
+#           training rows (#15), cut in PART=1 while compiling.
 #   PART=3: #19 item 3: the env profile (one stage changed at a time: substeps, contacts, the Jacobian,
 #           auto-reset) of soccer-20 and formation-20 at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
 #   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
@@ -33,6 +33,8 @@ elif [ "$PART" = 3 ]; then  # #19 item 3: what holds soccer-20 and formation-20 
   step profile_soccer 250 $EP --profile-scene soccer --out "$W/env_profile_soccer.json"
   step profile_formation 250 $EP --profile-scene formation --out "$W/env_profile_formation.json"
 else  # the compiled check passed on 2026-12-22 (fourteenth session): "auto" now picks the kernels up to n = 512
+  # the compiled check at the kernels' largest n (2026-12-22 checked n <= 300; "auto" picks them to 512)
+  step assign_check_512 90 python3 bench/assign_check.py --sizes 512 --rollout-sizes --out "$W/assign_check_512.json"
   step scaling 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
     --out "$W/env_scaling.json"
   step main 240 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"

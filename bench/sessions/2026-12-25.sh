@@ -11,10 +11,10 @@
 #           assignment_solver may pick the search kernel past n = 64); soccer-20 sparse with bfloat16 beside
 #           float32; formation-20 sparse and dense.
 #   PART=2: #19 with the kernels the default (assignment_check passed, 2026-12-22): the check at n = 512, the
-#           scaling suite at n = 300 and 100 and the main suite, JaxMARL beside them; then formation-20's
-#           training rows (#15), cut in PART=1 while compiling.
-#   PART=3: #19 item 3: the env profile (one stage changed at a time: substeps, contacts, the Jacobian,
-#           auto-reset) of soccer-20 and formation-20 at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
+#           scaling suite at n = 300 and 100 and the main suite, JaxMARL beside them.
+#   PART=3: #15: formation-20's training rows (cut in PART=1 while compiling); #19 item 3: the env profile (one
+#           stage changed at a time: substeps, contacts, the Jacobian, auto-reset) of soccer-20 and formation-20
+#           at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
 #   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -28,18 +28,18 @@ if [ "$PART" = 1 ]; then
   step soccer_bf16 130 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/soccer_bf16.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
-elif [ "$PART" = 3 ]; then  # #19 item 3: what holds soccer-20 and formation-20 under JaxMARL at B = 4096
+elif [ "$PART" = 3 ]; then  # #15's formation rows, then #19 item 3: what holds soccer and formation at B = 4096
+  # sparse with the kernel the default picks on one GPU (`fast`, the XLA normaliser, was cut twice compiling)
+  step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \
+    --out "$W/formation_sparse.json"
+  step formation_dense 100 $TT --scenes formation --attentions dense --settings fast $Q --out "$W/formation_dense.json"
   EP="python3 bench/env_throughput.py --suites profile --profile-batch 4096 --steps 50"
-  step profile_soccer 250 $EP --profile-scene soccer --out "$W/env_profile_soccer.json"
-  step profile_formation 250 $EP --profile-scene formation --out "$W/env_profile_formation.json"
+  step profile_soccer 150 $EP --profile-scene soccer --out "$W/env_profile_soccer.json"
+  step profile_formation 150 $EP --profile-scene formation --out "$W/env_profile_formation.json"
 else  # the compiled check passed on 2026-12-22 (fourteenth session): "auto" now picks the kernels up to n = 512
   # the compiled check at the kernels' largest n (2026-12-22 checked n <= 300; "auto" picks them to 512)
   step assign_check_512 90 python3 bench/assign_check.py --sizes 512 --rollout-sizes --out "$W/assign_check_512.json"
   step scaling 200 python3 bench/env_throughput.py --suites scaling --sizes 300 100 --steps 20 \
     --out "$W/env_scaling.json"
   step main 240 python3 bench/env_throughput.py --suites main --out "$W/env_main.json"
-  # sparse with the kernel the default picks on one GPU (`fast` alone was cut twice while compiling), dense apart
-  step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \
-    --out "$W/formation_sparse.json"
-  step formation_dense 100 $TT --scenes formation --attentions dense --settings fast $Q --out "$W/formation_dense.json"
 fi

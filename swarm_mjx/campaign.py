@@ -977,6 +977,21 @@ def steps_to(ev: list[dict], level: float, key: str = "success_rate") -> int | N
     return next((int(r["env_steps"]) for r, m in zip(ev, mean, strict=True) if m >= level), None)
 
 
+def train_seconds_to(train: list[dict], env_steps: int | None) -> float | None:
+    """Seconds of training to ``env_steps``: the updates up to the first one with at least that many, times the
+    run's median ``update_time`` (``metrics.jsonl``), so without compiling (in the foreground in one run, ahead in
+    another, in each call anew) and evaluations, and comparable across runs and calls; 0 for none (the
+    evaluation before training), None where ``env_steps`` is None, no update reached it or the log has no update
+    times (runs before 2026-12-21)."""
+    if env_steps is None:
+        return None
+    if env_steps <= 0:
+        return 0.0
+    times = [r["update_time"] for r in train if r.get("update_time") is not None]
+    updates = next((i + 1 for i, r in enumerate(train) if r["env_steps"] >= env_steps), None)
+    return None if updates is None or not times else updates * float(np.median(times))
+
+
 def _table_row(name: str, cfg: Config, folder: Path, ev: list[dict]) -> dict[str, Any]:
     meta = progress(folder) or {"env_steps": 0}
     row = {
@@ -992,19 +1007,22 @@ def _table_row(name: str, cfg: Config, folder: Path, ev: list[dict]) -> dict[str
             row[k] = {"mean": float(mean[0]), "std": float(std[0])}
         if row["outcome"] == "success_rate":  # this size's own env steps; the head start is the table's too
             row["steps_to"] = {str(level): steps_to(ev, level) for level in SUCCESS_LEVELS}
+            train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
+            row["seconds_to"] = {k: train_seconds_to(train, v) for k, v in row["steps_to"].items()}  # its own size
     if (folder / "eval.json").is_file():
         row["final_eval_seed0"] = runs.read_json(folder / "eval.json")
     return row
 
 
 def _markdown(table: list[dict]) -> str:
-    """The table: per run, the last periodic greedy evaluation (mean ± std over seeds) and the env steps to the
-    first evaluation at 50% and 80% mean success (a curriculum run's own, then with its earlier sizes')."""
+    """The table: per run, the last periodic greedy evaluation (mean ± std over seeds), the env steps to the
+    first evaluation at 50% and 80% mean success (a curriculum run's own, then with its earlier sizes') and the
+    seconds of training there (``train_seconds_to``: its own size's, on the GPUs of ``results/calls.jsonl``)."""
     levels = " / ".join(f"{level:.0%}" for level in SUCCESS_LEVELS)
     lines = [
         "| run | seeds | env steps | outcome (last greedy eval) | rate, mean ± std over seeds | reward/step "
-        f"| env steps to {levels} mean success |",
-        "|---|---|---|---|---|---|---|",
+        f"| env steps to {levels} mean success | training seconds to {levels} |",
+        "|---|---|---|---|---|---|---|---|",
     ]
 
     def cell(stat: dict | None) -> str:
@@ -1023,5 +1041,9 @@ def _markdown(table: list[dict]) -> str:
             steps += f" (+ {head:,.0f} at earlier sizes)"
         rate, reward = cell(r.get(key)), cell(r.get("reward_per_step"))
         to = " / ".join(reached(r["steps_to"][str(v)], head) for v in SUCCESS_LEVELS) if "steps_to" in r else "–"
-        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} | {to} |")
+        secs = r.get("seconds_to")
+        sec = (
+            " / ".join("–" if secs[str(v)] is None else f"{secs[str(v)]:.0f}" for v in SUCCESS_LEVELS) if secs else "–"
+        )
+        lines.append(f"| {r['run']} | {r['seeds']} | {steps} | {key or '–'} | {rate} | {reward} | {to} | {sec} |")
     return "\n".join(lines) + "\n"

@@ -580,9 +580,16 @@ def test_the_table_gives_env_steps_to_50_and_80_percent_success():
     cfg = campaign.config.preset("ppo", "smoke")
     row = {**campaign._table_row("coverage-5-sparse-cur", cfg, Path("nowhere"), ev), "head_start": {"env_steps": 50}}
     assert row["steps_to"] == {"0.5": 100, "0.8": 300}
-    assert "| 100 (150 in all) / 300 (350 in all) |" in campaign._markdown([row])
+    assert "| 100 (150 in all) / 300 (350 in all) | – / – |" in campaign._markdown([row])  # no metrics.jsonl
     row = {**campaign._table_row("coverage-5-sparse", cfg, Path("nowhere"), ev[:2]), "head_start": None}
-    assert campaign._markdown([row]).endswith("| 100 / not reached |\n")
+    assert campaign._markdown([row]).endswith("| 100 / not reached | – / – |\n")
+    # Seconds of training to those env steps: the updates to the first with as many, times the median update
+    # time (the first update's compile left out: 40 s here).
+    train = [{"env_steps": s, "update_time": t} for s, t in ((50, 40.0), (100, 1.5), (200, 2.5), (300, 1.0))]
+    got = [campaign.train_seconds_to(train, s) for s in (None, 0, 100, 150, 300, 400)]
+    assert got == [None, 0.0, 2 * 2.0, 3 * 2.0, 4 * 2.0, None]
+    row["seconds_to"] = {"0.5": 4.0, "0.8": None}
+    assert campaign._markdown([row]).endswith("| 100 / not reached | 4 / – |\n")
     soccer = [{"env_steps": 0, "draw": [1.0], "reward_per_step": [0.0]}]
     assert "steps_to" not in campaign._table_row("soccer-4-sparse", cfg, Path("nowhere"), soccer)
 

@@ -933,6 +933,55 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
     return [out / "versus.json", out / "versus.md"]
 
 
+def transfer_report(
+    results: Path, out: Path, sizes: list[int], episodes: int = 64, seed: int = 11, scene: str = "coverage"
+) -> list[Path]:
+    """Every ``scene`` run of ``results/`` played without retraining at each of ``sizes`` (the network does not
+    depend on n; the paper plays its n = 30 coverage policies at 10, 60 and 120): each seed's final parameters,
+    ``episodes`` greedy episodes (``evaluate.make_periodic``, the seeds in one program, key ``seed`` for every
+    run alike), success rate and reward per step per seed and their mean and spread. Writes ``transfer.json``
+    and ``transfer.md`` into ``out``; returns them (none where ``results/`` has no such run)."""
+    import jax
+
+    import swarm_mjx
+    from swarm_mjx import evaluate, restore
+
+    if not sizes or min(sizes) < 1 or episodes < 1:
+        raise ValueError(f"transfer sizes and episodes must be >= 1; got sizes {sizes}, episodes {episodes}")
+    rows = []
+    for name, cfg in _runs(results):
+        if cfg.env.scene != scene:
+            continue
+        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+            print(f"{name}: left out of the transfer table: neither {runs.PORTABLE} nor {runs.PARAMS} is here")
+            continue
+        _, network, params, cfg = restore.load_seeds(results / name)
+        keys = jax.random.split(jax.random.PRNGKey(seed), len(jax.tree.leaves(params)[0]))
+        meta = progress(results / name) or {"env_steps": 0}
+        row: dict[str, Any] = {"run": name, "trained_n": cfg.env.n_agents, "env_steps": meta["env_steps"]}
+        for n in sizes:
+            env = swarm_mjx.make(scene, n_agents=n)
+            scores = jax.device_get(evaluate.make_periodic(env, network, episodes)(params, keys))
+            row[str(n)] = {k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")}
+        rows.append(row)
+        print(f"{name}: " + ", ".join(f"n = {n} {np.mean(row[str(n)]['success_rate']):.2f}" for n in sizes))
+    if not rows:
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / "transfer.json", {"scene": scene, "episodes": episodes, "key": seed, "runs": rows})
+    lines = [
+        f"{scene}: greedy success without retraining, {episodes} episodes a seed and size (mean ± std over seeds).",
+        "",
+        "| run | trained at n | env steps | " + " | ".join(f"n = {n}" for n in sizes) + " |",
+        "|---|---|---|" + "---|" * len(sizes),
+    ]
+    for r in rows:
+        cells = (f"{np.mean(r[str(n)]['success_rate']):.2f} ± {np.std(r[str(n)]['success_rate']):.2f}" for n in sizes)
+        lines.append(f"| {r['run']} | {r['trained_n']} | {r['env_steps']:,} | " + " | ".join(cells) + " |")
+    (out / "transfer.md").write_text("\n".join(lines) + "\n")
+    return [out / "transfer.json", out / "transfer.md"]
+
+
 def _size_of(name: str) -> str:
     """A run's figure: ``<scene>-<n>``, the start of its name (labels such as ``sparse-entity-dense`` and tags
     have dashes of their own)."""

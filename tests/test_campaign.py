@@ -645,3 +645,39 @@ def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_in
     campaign.trim_for_call(entries, results, limit)
     campaign.untrim(results)
     assert (results / campaign.KEEP_IGNORE).read_text() == edited and tracked() == before
+
+
+def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tmp_path):
+    """``--report --transfer``: each coverage run's seeds, without retraining, at the sizes asked (the paper's
+    transfer of its n = 30 policies); the scores are ``evaluate.make_periodic``'s, per seed, with the same key
+    for every run; runs of other scenes are left out, and sizes below 1 raise."""
+    import dataclasses
+
+    import jax
+
+    import swarm_mjx
+    from swarm_mjx import config, evaluate
+
+    results = tmp_path / "results"
+    (entry,) = campaign.expand({**MANIFEST, "grid": [{"scene": "coverage", "n_agents": 2, "attention": "sparse"}]})
+    cfg = dataclasses.replace(entry.cfg, run=dataclasses.replace(entry.cfg.run, num_seeds=2))
+    env, learner = restore.build(cfg)
+    init = jax.jit(learner.init)
+    state = jax.tree.map(lambda *x: np.stack(x), *(init(jax.random.PRNGKey(s)) for s in (3, 4)))
+    for name, c in ((entry.name, cfg), ("soccer-4-sparse", config.preset("ppo", "smoke"))):
+        (results / name).mkdir(parents=True)
+        config.write(results / name / "config.json", c)
+    runs.save_portable(results / entry.name / runs.PORTABLE, learner.portable(state), {"update": 1, "env_steps": 64})
+    assert campaign.transfer_report(tmp_path / "nothing", tmp_path / "out", [2]) == []
+    with pytest.raises(ValueError, match="sizes and episodes must be >= 1"):
+        campaign.transfer_report(results, tmp_path / "out", [0])
+
+    json_path, md_path = campaign.transfer_report(results, tmp_path / "out", [2, 3], episodes=2)
+    (row,) = runs.read_json(json_path)["runs"]  # the soccer run is left out
+    assert row["run"] == entry.name and row["trained_n"] == 2 and row["env_steps"] == 64
+    keys = jax.random.split(jax.random.PRNGKey(11), 2)
+    for n in (2, 3):
+        want = evaluate.make_periodic(swarm_mjx.make("coverage", n_agents=n), learner.network, 2)(state.params, keys)
+        assert row[str(n)]["success_rate"] == pytest.approx(np.asarray(want["success_rate"]).tolist())
+        assert row[str(n)]["reward_per_step"] == pytest.approx(np.asarray(want["reward_per_step"]).tolist())
+    assert f"| {entry.name} | 2 | 64 |" in md_path.read_text()

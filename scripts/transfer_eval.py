@@ -19,7 +19,6 @@ from pathlib import Path
 import jax
 import numpy as np
 
-import swarm_mjx
 from swarm_mjx import evaluate, pretrained, restore
 
 
@@ -44,11 +43,9 @@ def main() -> None:
             name = pretrained.resolve(run)
             _, network, params, cfg = pretrained.load(name)
             params = jax.tree.map(lambda x: x[None], params)
-        keys = jax.random.split(jax.random.PRNGKey(args.seed), len(jax.tree.leaves(params)[0]))
         for n in args.sizes:
-            env = swarm_mjx.make(cfg.env.scene, n_agents=n)
             t0 = time.perf_counter()
-            scores = jax.device_get(evaluate.make_periodic(env, network, args.episodes)(params, keys))
+            scores = evaluate.at_size(cfg.env.scene, n, network, params, args.seed, args.episodes)
             outcome = next(k for k in scores if k not in ("reward_per_step", "episode_length"))
             row = {
                 "run": name,

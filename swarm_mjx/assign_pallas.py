@@ -65,14 +65,11 @@ Triton constraints respected (so that ``interpret=False`` can compile on a GPU)
 
 Verified on the CPU: the results in interpret mode (``tests/test_assign_pallas.py``, against scipy) and that
 the compiled path lowers through Pallas's Triton backend to a Triton module (``lowering_platforms=("cuda",)``
-needs no GPU; ``test_lowers_to_triton``). Not verified without a GPU: Triton's own compilation of that module
-(layouts for the boolean loop carries and the 2-D axis-0 reductions, the ``(1, N)`` dynamic-slice load), the
-register pressure at ``N = 64`` (a 64 x 64 float32 block is 16 KiB per program), the best ``num_warps``
-(``NUM_WARPS``), and the speed (target: >= 5M solves/s for 30 x 30 at B = 4096). The search kernel (its
-``(N, N)`` block spec only a pointer, every load ``(1, N)`` or ``(N,)``; ``SEARCH_NUM_WARPS`` a guess) is
-in the same state: its results checked in interpret mode, its lowering to a Triton module at ``n = 300``;
-compiled by Triton and timed on one H100 (2026-12-22; ``SEARCH_NUM_WARPS`` untuned), its compiled results not
-yet checked.
+needs no GPU; ``test_lowers_to_triton``). On one H100 (docs/BENCHMARKS.md): the on-chip kernel ran 4.9M solves/s
+for 30 x 30 at B = 4096 (5.6M warm-started; 2026-12-21), the search kernel put coverage-300 at 2.53x JaxMARL
+(2026-12-22), and both returned scipy's optimum compiled at n = 5 to 300 (``bench/assign_check.py``,
+2026-12-22). Not measured: the best ``num_warps`` (``NUM_WARPS``, ``SEARCH_NUM_WARPS``), and the compiled
+results between n = 300 and 512.
 """
 
 from __future__ import annotations
@@ -347,7 +344,7 @@ def assignment_cost_pallas(
     Args:
       cost: ``[B, n, n]`` real array, ``1 <= n <= MAX_N_SEARCH`` (512): the on-chip kernel for
         ``n <= MAX_N`` (64), above it the search kernel (presolve in XLA, the shortest-augmenting-path phase
-        in the kernel; its results verified in interpret mode only, timed on one H100).
+        in the kernel; checked against scipy compiled on one H100 up to n = 300).
       v_init: ``[B, n]`` column duals to warm-start from (a previous solve's), or None for cold solves; a
         member whose duals hold any NaN/inf is solved cold.
       interpret: run the kernel in Pallas interpret mode (on any backend); None: on the CPU only

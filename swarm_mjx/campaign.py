@@ -357,15 +357,16 @@ def trim_for_call(entries: list[Entry], results: Path, limit_bytes: int = TRIM_L
         "results": str(results.resolve()),
         "dropped": [str(p.resolve()) for p in dropped],
         "ignore_before": ignore.read_text() if ignore.is_file() else None,  # put back as it was by untrim
+        "guard": str(hook.resolve()) if guarded else None,
     }
-    runs.write_json(mark, {**record, "guard": str(hook.resolve()) if guarded else None})
+    runs.write_json(mark, record)
     if guarded:  # a commit now would commit the untracking: refuse it until untrim
         hook.parent.mkdir(parents=True, exist_ok=True)
         hook.write_text(_GUARD.format(mark=mark))
         hook.chmod(0o755)
     _write_keep_ignore(
         results,
-        [p for p in need if p.resolve().is_relative_to(results.resolve())],
+        need,  # carry_paths names paths under results only
         "# written by swarm_mjx.campaign.trim_for_call (train/campaign.py --device-trim) for one GPU call: the",
         "# committed version comes back with --device-untrim or --unpack; commit nothing in between",
     )
@@ -938,12 +939,10 @@ def transfer_report(
 ) -> list[Path]:
     """Every ``scene`` run of ``results/`` played without retraining at each of ``sizes`` (the network does not
     depend on n; the paper plays its n = 30 coverage policies at 10, 60 and 120): each seed's final parameters,
-    ``episodes`` greedy episodes (``evaluate.make_periodic``, the seeds in one program, key ``seed`` for every
-    run alike), success rate and reward per step per seed and their mean and spread. Writes ``transfer.json``
-    and ``transfer.md`` into ``out``; returns them (none where ``results/`` has no such run)."""
-    import jax
-
-    import swarm_mjx
+    ``episodes`` greedy episodes (``evaluate.at_size``, the seeds in one program, key ``seed`` for every run
+    alike, as ``scripts/transfer_eval.py``), success rate and reward per step per seed and their mean and
+    spread. Writes ``transfer.json`` and ``transfer.md`` into ``out``; returns them (none where ``results/`` has
+    no such run)."""
     from swarm_mjx import evaluate, restore
 
     if not sizes or min(sizes) < 1 or episodes < 1:
@@ -956,12 +955,10 @@ def transfer_report(
             print(f"{name}: left out of the transfer table: neither {runs.PORTABLE} nor {runs.PARAMS} is here")
             continue
         _, network, params, cfg = restore.load_seeds(results / name)
-        keys = jax.random.split(jax.random.PRNGKey(seed), len(jax.tree.leaves(params)[0]))
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "trained_n": cfg.env.n_agents, "env_steps": meta["env_steps"]}
         for n in sizes:
-            env = swarm_mjx.make(scene, n_agents=n)
-            scores = jax.device_get(evaluate.make_periodic(env, network, episodes)(params, keys))
+            scores = evaluate.at_size(scene, n, network, params, seed, episodes)
             row[str(n)] = {k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")}
         rows.append(row)
         print(f"{name}: " + ", ".join(f"n = {n} {np.mean(row[str(n)]['success_rate']):.2f}" for n in sizes))

@@ -44,6 +44,17 @@ def make_periodic(env, network, num_episodes: int = 30):
     return jax.jit(jax.vmap(one))
 
 
+def at_size(scene: str, n: int, network, params, seed: int, num_episodes: int = 64) -> dict[str, Any]:
+    """``make_periodic``'s scores (host arrays ``[S]``) of S seeds' ``params`` (leading axis S) in ``scene`` with
+    ``n`` agents: a policy played without retraining at another team size (the network does not depend on n).
+    The seeds' keys are split from ``seed`` alike for every policy, so policies compare on the same episodes."""
+    import swarm_mjx  # the package imports this module
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), len(jax.tree.leaves(params)[0]))
+    env = swarm_mjx.make(scene, n_agents=n)
+    return jax.device_get(make_periodic(env, network, num_episodes)(params, keys))
+
+
 def _policy_with_heads(network, params) -> acting.Policy:
     """The greedy policy, its attention ``(comm_graph [E, N, N], per-head weights of env 0 or None)``: the
     network's ``aux["agent_attention"]`` [L, R, H, N, N] (every hop, relation and head) where it has one.

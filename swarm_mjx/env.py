@@ -108,9 +108,9 @@ class EnvConfig:
     where JAX runs on one GPU and n <= 512, else 'jax'. On one H100 (2026-12-21, coverage-30, B = 4096, one
     process) the env stepped at 1.815M env steps/s with 'pallas' against 0.779M with 'jax'; with the search
     kernel (2026-12-22) coverage-300 stepped at 2.53x JaxMARL-300 and coverage-100 at 1.31x, where 'jax' had
-    made 0.57x and 0.40x (docs/BENCHMARKS.md). Over several GPUs the kernel's custom call is not partitioned
-    by GSPMD (not measured), and on the
-    CPU it only interprets."""
+    made 0.57x and 0.40x (docs/BENCHMARKS.md). Between n = 300 and 512 the compiled search kernel is not
+    checked yet. Over several GPUs the kernel's custom call is not partitioned by GSPMD (not measured), and on
+    the CPU it only interprets."""
 
     def __post_init__(self):
         self.validate()  # every config that exists is a valid one (``dataclasses.replace`` included)

@@ -15,7 +15,8 @@
 #   PART=3: #15: formation-20's training rows (cut in PART=1 while compiling); #19 item 3: the env profile (one
 #           stage changed at a time: substeps, contacts, the Jacobian, auto-reset) of soccer-20 and formation-20
 #           at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
-#   The campaign (#16) is its own call: docs/GPU.md, "Ready for the next session".
+#   PART=4: the campaign for CAMPAIGN_S (default 300) seconds (the bf16 chain first), then PART=3's formation rows.
+#   The campaign (#16) is also its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
 . "$(dirname "$0")/steps.sh"
@@ -28,6 +29,14 @@ if [ "$PART" = 1 ]; then
   step soccer_bf16 130 $TT --scenes soccer --attentions sparse --settings fast-pallas-acc-hidden \
     fast-pallas-acc-hidden-bf16 $Q --out "$W/soccer_bf16.json"
   step formation 120 $TT --scenes formation --attentions sparse dense --settings fast $Q --out "$W/formation.json"
+elif [ "$PART" = 4 ]; then  # 2026-12-23: #15's two open items in one call: the bf16 chain, then formation's rows
+  # the campaign (#16) first: the ladder trains its bf16 chain (coverage 3 -> 5) first, beside the float32 one
+  # that is done, which says whether the paper's grid may train in bfloat16; its bundles land in $OUT
+  CB=${CAMPAIGN_S:-300}
+  step campaign $((CB + 40)) env BUDGET="$CB" OUT="$OUT" bash "$(dirname "$0")/campaign.sh"
+  step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \
+    --out "$W/formation_sparse.json"
+  step formation_dense 100 $TT --scenes formation --attentions dense --settings fast $Q --out "$W/formation_dense.json"
 elif [ "$PART" = 3 ]; then  # #15's formation rows, then #19 item 3: what holds soccer and formation at B = 4096
   # sparse with the kernel the default picks on one GPU (`fast`, the XLA normaliser, was cut twice compiling)
   step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \

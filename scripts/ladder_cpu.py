@@ -95,6 +95,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         sparse_pool=args.sparse_pool,
         sparse_init=args.sparse_init,
         entity_attention=args.entity_attention,
+        activations=args.activations,
     )
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
@@ -136,6 +137,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "seed": seed,
         "learning_rate": lr,
         "normaliser_lr_scale": learner_cfg.normaliser_lr_scale,
+        "activations": network_cfg.activations,
         "episode_length": episode_length,
         "to_50": steps_to(curve, 0.5),
         "to_80": steps_to(curve, 0.8),
@@ -161,6 +163,9 @@ def main() -> None:
     p.add_argument("--sparse-pool", choices=("sum", "mean"), default="sum", help="sparse: the paper's sum or a mean")
     p.add_argument(
         "--sparse-init", choices=("paper", "sparsemax"), default="paper", help="sparse: start as plain sparsemax"
+    )
+    p.add_argument(
+        "--activations", choices=("float32", "bfloat16"), default="float32", help="the network's activations' dtype"
     )
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")

@@ -577,7 +577,10 @@ def train(
     """Train the unfinished runs in order for ``budget`` seconds of wall clock; the bundle files written
     (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
     a background thread (``_Ahead``); the runs train the same either way. A run that raises is reported, its
-    error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled."""
+    error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled.
+    After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>...``, the call's record
+    marked ``interim``): a device machine kills a command at its limit with no signal first, and then these
+    are what comes back. The final bundles replace them (each interim set is deleted once the next is written)."""
     deadline = time.monotonic() + budget
     started = datetime.now(UTC)
     scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
@@ -586,6 +589,20 @@ def train(
     by_name = {e.name: e for e in entries}
     held = 0  # unfinished runs this call leaves alone: no checkpoint here, or a source to wait for
     ahead: _Ahead | None = None
+    interim: list[Path] = []  # the bundles of the runs ended so far, until the final ones replace them
+
+    def record(so_far: bool = False) -> dict[str, Any]:
+        """The call's record (``results/calls.jsonl``); ``so_far``: marked ``interim``, runs may still follow."""
+        call = {
+            "started": started.isoformat(timespec="seconds"),
+            "budget_s": budget,
+            "used_s": round(budget - (deadline - time.monotonic()), 1),
+            "device": _device(),
+            "compile_ahead": compile_ahead,
+            "runs": dict(touched),
+        }
+        return {**call, "interim": True} if so_far else call
+
     try:
         for i, entry in enumerate(entries):
             folder = results / entry.name
@@ -619,6 +636,7 @@ def train(
                 why = f"{type(err).__name__}: {err}"
                 print(f"{entry.name}: failed ({why}); the call bundles what it saved and goes on", flush=True)
                 touched[entry.name] = {"finished": False, "error": why[:500], **(progress(run_dir) or {})}
+                interim = _write_interim(scratch, touched, record(so_far=True), bundle_out, started, interim)
                 continue
             touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
             if programs is not None:
@@ -626,21 +644,16 @@ def train(
             estimate = max(estimate, _size(run_dir))
             if outcome.signal is not None:
                 break
+            interim = _write_interim(scratch, touched, record(so_far=True), bundle_out, started, interim)
         if not touched:
             if held:
                 print(f"nothing trained: the {held} unfinished runs wait (above)", flush=True)
             else:
                 print("nothing left to train: every run of the manifest is finished", flush=True)
             return []
-        call = {
-            "started": started.isoformat(timespec="seconds"),
-            "budget_s": budget,
-            "used_s": round(budget - (deadline - time.monotonic()), 1),
-            "device": _device(),
-            "compile_ahead": compile_ahead,
-            "runs": touched,
-        }
-        return write_bundle(scratch, list(touched), call, bundle_out, started)
+        paths = write_bundle(scratch, list(touched), record(), bundle_out, started)
+        _remove(interim)
+        return paths
     finally:  # after the bundle: a compile ahead whose run did not start may finish, up to the deadline
         if ahead is not None and ahead.thread.is_alive():
             ahead.thread.join(timeout=max(0.0, deadline - time.monotonic()))
@@ -683,12 +696,25 @@ def _pack(sizes: list[int]) -> list[list[int]]:
     return parts
 
 
-def write_bundle(work: Path, names: list[str], call: dict, out: Path, when: datetime) -> list[Path]:
-    """``out/bundle-<UTC time>.tar.gz`` (``-<i>of<n>`` where the runs need parts): ``<run>/<file>`` for each
-    run of ``names`` (a run whole in one part) and ``call.json``."""
+def _write_interim(work: Path, touched: dict, call: dict, out: Path, when: datetime, before: list[Path]) -> list[Path]:
+    """The bundles of the runs ``touched`` so far (``write_bundle``'s, tagged ``sofar<k>``); then ``before``, the
+    previous such set, deleted. Returns the new set."""
+    paths = write_bundle(work, list(touched), call, out, when, tag=f"sofar{len(touched)}")
+    _remove([p for p in before if p not in paths])
+    return paths
+
+
+def _remove(paths: list[Path]) -> None:
+    for p in paths:
+        p.unlink(missing_ok=True)
+
+
+def write_bundle(work: Path, names: list[str], call: dict, out: Path, when: datetime, tag: str = "") -> list[Path]:
+    """``out/bundle-<UTC time>[-<tag>].tar.gz`` (``-<i>of<n>`` where the runs need parts): ``<run>/<file>`` for
+    each run of ``names`` (a run whole in one part) and ``call.json``."""
     out.mkdir(parents=True, exist_ok=True)
     parts = _pack([_size(work / n) for n in names])
-    stamp = when.strftime("%Y%m%dT%H%M%SZ")
+    stamp = when.strftime("%Y%m%dT%H%M%SZ") + (f"-{tag}" if tag else "")
     paths = []
     for i, part in enumerate(parts):
         suffix = "" if len(parts) == 1 else f"-{i + 1}of{len(parts)}"
@@ -791,11 +817,24 @@ def unpack(bundle: Path, results: Path) -> list[str]:
                 runs.save_params_only(dst / runs.PORTABLE, dst / runs.PARAMS)
             updated.append(name)
             print(f"{name}: update {got['update']} ({got['env_steps']:,} env steps)", flush=True)
-    logged = runs.read_rows(results / CALLS) if (results / CALLS).is_file() else []
-    if call and call.get("started") not in {c.get("started") for c in logged}:  # parts of a call: logged once
-        results.mkdir(parents=True, exist_ok=True)
-        runs.append_row(results / CALLS, {"bundle": bundle.name, **call})
+    if call:
+        _log_call(results / CALLS, {"bundle": bundle.name, **call})
     return updated
+
+
+def _log_call(path: Path, row: dict[str, Any]) -> None:
+    """Append the call's record to ``path`` once (a call's parts share it), or put it in place of the same
+    call's ``interim`` record (one written before the call's last runs ended)."""
+    logged = runs.read_rows(path) if path.is_file() else []
+    same = [i for i, c in enumerate(logged) if c.get("started") == row.get("started")]
+    if not same:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        runs.append_row(path, row)
+    elif logged[same[0]].get("interim") and (not row.get("interim") or len(row["runs"]) > len(logged[same[0]]["runs"])):
+        logged[same[0]] = row
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("".join(json.dumps(runs.plain(r)) + "\n" for r in logged))
+        tmp.replace(path)
 
 
 # ----- the report -----------------------------------------------------------------------------------

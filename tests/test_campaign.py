@@ -681,3 +681,42 @@ def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tm
         assert row[str(n)]["success_rate"] == pytest.approx(np.asarray(want["success_rate"]).tolist())
         assert row[str(n)]["reward_per_step"] == pytest.approx(np.asarray(want["reward_per_step"]).tolist())
     assert f"| {entry.name} | 2 | 64 |" in md_path.read_text()
+
+
+def test_each_ended_run_is_bundled_at_once_so_a_killed_call_returns_it(tmp_path, monkeypatch):
+    """A device machine kills a command at its limit with no signal first: the runs that ended before are in
+    ``sofar`` bundles by then (the call's record marked interim), which unpack as a finished call's would. The
+    final bundles replace them in the lease's folder, and the final record replaces the interim one."""
+    short, dense, *_ = campaign.expand(CURRICULUM)
+    lease = tmp_path / "lease"
+    seen = {}
+
+    def run(cfg, resume=None, deadline=None, programs=None):
+        name = cfg.run.out.name
+        if name == dense.name:  # the second run: what the lease's folder holds while it trains
+            seen["files"] = sorted(p.name for p in lease.iterdir())
+            for p in lease.iterdir():
+                shutil.copy(p, tmp_path / p.name)
+        _fake_run(cfg.run.out, cfg.learner.num_updates, evaluated=True)
+        return campaign.driver.Outcome(cfg.run.out, None, True)
+
+    monkeypatch.setattr(campaign.driver, "run", run)
+    results, killed = tmp_path / "results", tmp_path / "killed"
+    final = campaign.train([short, dense], 300, results, lease, compile_ahead=False)
+    (interim,) = seen["files"]
+    assert "-sofar1" in interim
+    # The call as if killed while the second run trained: the interim bundle alone comes back.
+    assert campaign.unpack(tmp_path / interim, killed) == [short.name]
+    assert campaign.finished(killed / short.name, short) and not (killed / dense.name).exists()
+    (call,) = runs.read_rows(killed / campaign.CALLS)
+    assert call["interim"] is True and list(call["runs"]) == [short.name]
+    # The call that ended: only its final bundles are left, and they replace the interim record.
+    assert sorted(p.name for p in lease.iterdir()) == sorted(p.name for p in final)
+    assert all("sofar" not in p.name for p in final)
+    for bundle in final:
+        campaign.unpack(bundle, killed)
+    (call,) = runs.read_rows(killed / campaign.CALLS)
+    assert "interim" not in call and set(call["runs"]) == {short.name, dense.name}
+    assert campaign.finished(killed / dense.name, dense)
+    campaign.unpack(tmp_path / interim, killed)  # an interim bundle unpacked after the final: changes nothing
+    assert runs.read_rows(killed / campaign.CALLS) == [call]

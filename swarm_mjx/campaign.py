@@ -578,7 +578,7 @@ def train(
     (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
     a background thread (``_Ahead``); the runs train the same either way. A run that raises is reported, its
     error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled.
-    After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>...``, the call's record
+    After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>....tar``, the call's record
     marked ``interim``): a device machine kills a command at its limit with no signal first, and then these
     are what comes back. The final bundles replace them (each interim set is deleted once the next is written)."""
     deadline = time.monotonic() + budget
@@ -697,9 +697,10 @@ def _pack(sizes: list[int]) -> list[list[int]]:
 
 
 def _write_interim(work: Path, touched: dict, call: dict, out: Path, when: datetime, before: list[Path]) -> list[Path]:
-    """The bundles of the runs ``touched`` so far (``write_bundle``'s, tagged ``sofar<k>``); then ``before``, the
-    previous such set, deleted. Returns the new set."""
-    paths = write_bundle(work, list(touched), call, out, when, tag=f"sofar{len(touched)}")
+    """The bundles of the runs ``touched`` so far (``write_bundle``'s, tagged ``sofar<k>``, plain tar: gzip gains
+    a few percent on checkpoints at 13 MiB/s, seconds per rewrite); then ``before``, the previous such set,
+    deleted. Returns the new set."""
+    paths = write_bundle(work, list(touched), call, out, when, tag=f"sofar{len(touched)}", compress=False)
     _remove([p for p in before if p not in paths])
     return paths
 
@@ -709,22 +710,25 @@ def _remove(paths: list[Path]) -> None:
         p.unlink(missing_ok=True)
 
 
-def write_bundle(work: Path, names: list[str], call: dict, out: Path, when: datetime, tag: str = "") -> list[Path]:
-    """``out/bundle-<UTC time>[-<tag>].tar.gz`` (``-<i>of<n>`` where the runs need parts): ``<run>/<file>`` for
-    each run of ``names`` (a run whole in one part) and ``call.json``."""
+def write_bundle(
+    work: Path, names: list[str], call: dict, out: Path, when: datetime, tag: str = "", compress: bool = True
+) -> list[Path]:
+    """``out/bundle-<UTC time>[-<tag>].tar.gz`` (``-<i>of<n>`` where the runs need parts; ``.tar`` unless
+    ``compress``): ``<run>/<file>`` for each run of ``names`` (a run whole in one part) and ``call.json``."""
     out.mkdir(parents=True, exist_ok=True)
     parts = _pack([_size(work / n) for n in names])
     stamp = when.strftime("%Y%m%dT%H%M%SZ") + (f"-{tag}" if tag else "")
     paths = []
     for i, part in enumerate(parts):
         suffix = "" if len(parts) == 1 else f"-{i + 1}of{len(parts)}"
-        paths.append(_write_part(work, [names[j] for j in part], call, out / f"bundle-{stamp}{suffix}.tar.gz"))
+        name = f"bundle-{stamp}{suffix}.tar" + (".gz" if compress else "")
+        paths.append(_write_part(work, [names[j] for j in part], call, out / name))
     return paths
 
 
 def _write_part(work: Path, names: list[str], call: dict, path: Path) -> Path:
     tmp = path.with_name(path.name + ".tmp")
-    with tarfile.open(tmp, "w:gz") as tar:
+    with tarfile.open(tmp, "w:gz" if path.suffix == ".gz" else "w") as tar:
         for name in names:
             for f in FILES:
                 if (work / name / f).is_file():

@@ -704,7 +704,7 @@ def test_each_ended_run_is_bundled_at_once_so_a_killed_call_returns_it(tmp_path,
     results, killed = tmp_path / "results", tmp_path / "killed"
     final = campaign.train([short, dense], 300, results, lease, compile_ahead=False)
     (interim,) = seen["files"]
-    assert "-sofar1" in interim
+    assert "-sofar1" in interim and interim.endswith(".tar")  # plain tar: written again after every run
     # The call as if killed while the second run trained: the interim bundle alone comes back.
     assert campaign.unpack(tmp_path / interim, killed) == [short.name]
     assert campaign.finished(killed / short.name, short) and not (killed / dense.name).exists()

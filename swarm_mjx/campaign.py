@@ -578,9 +578,10 @@ def train(
     (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
     a background thread (``_Ahead``); the runs train the same either way. A run that raises is reported, its
     error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled.
-    After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>....tar``, the call's record
-    marked ``interim``): a device machine kills a command at its limit with no signal first, and then these
-    are what comes back. The final bundles replace them (each interim set is deleted once the next is written)."""
+    After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>[-<i>of<n>].tar``, the
+    call's record marked ``interim``): a device machine kills a command at its limit with no signal first, and
+    then these are what comes back. The final bundles replace them (each interim set is deleted once the next
+    is written)."""
     deadline = time.monotonic() + budget
     started = datetime.now(UTC)
     scratch = Path(tempfile.mkdtemp(prefix="campaign-")) if work is None else work
@@ -636,14 +637,13 @@ def train(
                 why = f"{type(err).__name__}: {err}"
                 print(f"{entry.name}: failed ({why}); the call bundles what it saved and goes on", flush=True)
                 touched[entry.name] = {"finished": False, "error": why[:500], **(progress(run_dir) or {})}
-                interim = _write_interim(scratch, touched, record(so_far=True), bundle_out, started, interim)
-                continue
-            touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
-            if programs is not None:
-                touched[entry.name]["compiled_ahead_s"] = round(programs.compile_s, 1)
-            estimate = max(estimate, _size(run_dir))
-            if outcome.signal is not None:
-                break
+            else:
+                touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
+                if programs is not None:
+                    touched[entry.name]["compiled_ahead_s"] = round(programs.compile_s, 1)
+                estimate = max(estimate, _size(run_dir))
+                if outcome.signal is not None:
+                    break
             interim = _write_interim(scratch, touched, record(so_far=True), bundle_out, started, interim)
         if not touched:
             if held:

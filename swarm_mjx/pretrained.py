@@ -25,14 +25,15 @@ PREFIX = "pretrained:"
 """``--init-from pretrained:NAME`` names a shipped policy rather than a path."""
 
 BY_SCENE = {
-    "coverage": "coverage-5-sparse-cur-gpu",
-    "formation": "formation-4-sparsemax-cpu",
+    "coverage": "coverage-10-sparse-cur-gpu",
+    "formation": "formation-6-sparsemax-gpu",
     "soccer": "soccer-2v2-1m-cpu",
 }
-"""A scene's name in place of a policy's: the shipped policy of that scene with the best measured result
-(docs/RESULTS.md: greedy success 1.00 at coverage-5 and 0.45 at coverage-10 without retraining, against 0.91
-and 0.12 for coverage-5-sparse-gpu in the same program; 1.00 at formation-4; soccer wins 0.38 against the scripted
-team; one seed each). Change an entry when a better policy of its scene is shipped."""
+"""A scene's name in place of a policy's: the shipped policy of that scene with the best measured result at the
+largest size (docs/RESULTS.md, 64 greedy episodes, one program per scene: coverage-10-sparse-cur-gpu 0.91 at
+coverage-10, where coverage-5-sparse-cur-gpu makes 0.45 without retraining; formation-6-sparsemax-gpu 0.92 at
+formation-6, where formation-4-sparsemax-cpu, 0.98 at formation-4, makes 0.00; soccer wins 0.38 against the
+scripted team; one seed each). Change an entry when a better policy of its scene is shipped."""
 
 
 def folder() -> Path:

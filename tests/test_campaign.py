@@ -88,8 +88,8 @@ def test_manifest_order_names_and_errors(tmp_path):
 
 def test_a_curriculum_takes_steps_per_size_and_the_grid_continues_the_ladder():
     """``total_steps`` as a list gives each size of a curriculum its own budget (and is refused elsewhere, or of
-    the wrong length); the paper's grid ends the ladder's coverage curricula at n = 30: the runs the two manifests
-    share have the same config and source, so they are one folder of results/, trained once."""
+    the wrong length); the paper's grid ends the ladder's coverage curricula at n = 20, then 30: the runs the two
+    manifests share have the same config and source, so they are one folder of results/, trained once."""
     item = {"scene": "coverage", "n_agents": [2, 3, 5], "attention": "sparse", "curriculum": True}
     entries = campaign.expand({"grid": [{**item, "total_steps": [64, 128, 256]}]})
     assert [(e.name, e.cfg.learner.total_steps, e.source) for e in entries] == [
@@ -103,7 +103,8 @@ def test_a_curriculum_takes_steps_per_size_and_the_grid_continues_the_ladder():
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": [2, 3], "total_steps": [64, 128]}]})
     grid = {e.name: e for e in campaign.load_manifest(ROOT / "train" / "campaign.json")}
     ladder = {e.name: e for e in campaign.load_manifest(ROOT / "train" / "campaign-ladder.json")}
-    assert grid["coverage-30-sparse-cur"].source == "coverage-10-sparse-cur"
+    assert grid["coverage-30-sparse-cur"].source == "coverage-20-sparse-cur"  # a rung at 20 since 2026-12-24
+    assert grid["coverage-20-sparse-cur"].source == "coverage-10-sparse-cur"
     assert grid["coverage-30-sparse-cur"].cfg.learner.total_steps == 20_000_000
     shared = set(grid) & set(ladder)
     assert {"coverage-3-sparse", "coverage-5-dense-cur", "coverage-10-sparsemax-cur"} <= shared

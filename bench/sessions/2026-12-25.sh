@@ -16,6 +16,9 @@
 #           stage changed at a time: substeps, contacts, the Jacobian, auto-reset) of soccer-20 and formation-20
 #           at B = 4096, to say what keeps them at 0.64-0.70x JaxMARL.
 #   PART=4: the campaign for CAMPAIGN_S (default 300) seconds (the bf16 chain first), then PART=3's formation rows.
+#           (Ran on 2026-12-24, one H200.)
+#   PART=5: #15's table where it has no row on the current code: formation-20 and soccer-20 with sparsemax at
+#           4096 envs, then the three scenes at 1024 envs (sparse with the default on one GPU, dense, sparsemax).
 #   The campaign (#16) is also its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -37,6 +40,15 @@ elif [ "$PART" = 4 ]; then  # 2026-12-23: #15's two open items in one call: the 
   step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \
     --out "$W/formation_sparse.json"
   step formation_dense 100 $TT --scenes formation --attentions dense --settings fast $Q --out "$W/formation_dense.json"
+elif [ "$PART" = 5 ]; then  # 2026-12-24: the rows #15's table still lacks, one process a step
+  step formation_sparsemax 100 $TT --scenes formation --attentions sparsemax --settings fast $Q \
+    --out "$W/formation_sparsemax.json"
+  step soccer_sparsemax 100 $TT --scenes soccer --attentions sparsemax --settings fast $Q --out "$W/soccer_sparsemax.json"
+  Q1="--no-peer --no-phases --no-analysis --num-envs 1024"
+  step b1024_sparse 200 $TT --scenes coverage formation soccer --attentions sparse --settings fast-pallas-acc-hidden \
+    $Q1 --out "$W/b1024_sparse.json"
+  step b1024_dense_sparsemax 200 $TT --scenes coverage formation soccer --attentions dense sparsemax --settings fast \
+    $Q1 --out "$W/b1024_dense_sparsemax.json"
 elif [ "$PART" = 3 ]; then  # #15's formation rows, then #19 item 3: what holds soccer and formation at B = 4096
   # sparse with the kernel the default picks on one GPU (`fast`, the XLA normaliser, was cut twice compiling)
   step formation_sparse 130 $TT --scenes formation --attentions sparse --settings fast-pallas-acc-hidden $Q \

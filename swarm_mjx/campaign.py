@@ -85,6 +85,8 @@ START_MARGIN = 0.15
 run, and its final evaluation, take time the deadline between chunks does not see)."""
 CALLS = "calls.jsonl"
 """``results/``'s log of the calls unpacked into it (budget, time used, device, runs touched)."""
+TRANSFER = "transfer.json"
+"""A run folder's transfer scores (``transfer_report``), committed: they outlive the run's parameters."""
 
 
 class Entry(NamedTuple):
@@ -985,24 +987,43 @@ def transfer_report(
     ``episodes`` greedy episodes (``evaluate.at_size``, the seeds in one program, key ``seed`` for every run
     alike, as ``scripts/transfer_eval.py``), success rate and reward per step per seed and their mean and
     spread. Writes ``transfer.json`` and ``transfer.md`` into ``out``; returns them (none where ``results/`` has
-    no such run)."""
+    no such run).
+
+    Each run's scores are also kept in its own folder (``results/<run>/transfer.json``, committed with it): a
+    finished run's parameters are not kept once no later run needs them, and the table then takes that run's
+    scores from there (marked in ``transfer.md``), for the sizes, episodes and key it was scored with."""
     from swarm_mjx import evaluate, restore
 
     if not sizes or min(sizes) < 1 or episodes < 1:
         raise ValueError(f"transfer sizes and episodes must be >= 1; got sizes {sizes}, episodes {episodes}")
-    rows = []
+    rows, kept_rows = [], set()
     for name, cfg in _runs(results):
         if cfg.env.scene != scene:
             continue
-        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
-            print(f"{name}: left out of the transfer table: neither {runs.PORTABLE} nor {runs.PARAMS} is here")
-            continue
-        _, network, params, cfg = restore.load_seeds(results / name)
+        kept_file = results / name / TRANSFER
+        kept = runs.read_json(kept_file) if kept_file.is_file() else {"episodes": episodes, "key": seed, "sizes": {}}
+        if (kept["episodes"], kept["key"]) != (episodes, seed):
+            kept = {"episodes": episodes, "key": seed, "sizes": {}}  # scored otherwise: not comparable
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "trained_n": cfg.env.n_agents, "env_steps": meta["env_steps"]}
-        for n in sizes:
-            scores = evaluate.at_size(scene, n, network, params, seed, episodes)
-            row[str(n)] = {k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")}
+        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+            if kept.get("env_steps") != meta["env_steps"] or not all(str(n) in kept["sizes"] for n in sizes):
+                print(f"{name}: left out of the transfer table: neither {runs.PORTABLE} nor {runs.PARAMS} is here")
+                continue
+            row.update({str(n): kept["sizes"][str(n)] for n in sizes})
+            kept_rows.add(name)
+        else:
+            _, network, params, cfg = restore.load_seeds(results / name)
+            for n in sizes:
+                scores = evaluate.at_size(scene, n, network, params, seed, episodes)
+                row[str(n)] = {
+                    k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")
+                }
+            if kept.get("env_steps") != meta["env_steps"]:
+                kept["sizes"] = {}  # trained on since: the earlier sizes' scores are of other parameters
+            kept["env_steps"] = meta["env_steps"]
+            kept["sizes"].update({str(n): row[str(n)] for n in sizes})
+            runs.write_json(kept_file, kept)
         rows.append(row)
         print(f"{name}: " + ", ".join(f"n = {n} {np.mean(row[str(n)]['success_rate']):.2f}" for n in sizes))
     if not rows:
@@ -1017,7 +1038,10 @@ def transfer_report(
     ]
     for r in rows:
         cells = (f"{np.mean(r[str(n)]['success_rate']):.2f} ± {np.std(r[str(n)]['success_rate']):.2f}" for n in sizes)
-        lines.append(f"| {r['run']} | {r['trained_n']} | {r['env_steps']:,} | " + " | ".join(cells) + " |")
+        mark = " *" if r["run"] in kept_rows else ""
+        lines.append(f"| {r['run']}{mark} | {r['trained_n']} | {r['env_steps']:,} | " + " | ".join(cells) + " |")
+    if kept_rows:
+        lines += ["", f"\\* scored when its parameters were here, from `results/<run>/{TRANSFER}`."]
     (out / "transfer.md").write_text("\n".join(lines) + "\n")
     return [out / "transfer.json", out / "transfer.md"]
 

@@ -682,6 +682,17 @@ def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tm
         assert row[str(n)]["success_rate"] == pytest.approx(np.asarray(want["success_rate"]).tolist())
         assert row[str(n)]["reward_per_step"] == pytest.approx(np.asarray(want["reward_per_step"]).tolist())
     assert f"| {entry.name} | 2 | 64 |" in md_path.read_text()
+    # Its parameters gone (a finished run's are not kept once no later run needs them), the table takes the
+    # scores kept in the run's folder, marked; not for a size it was not scored at, nor once it trained on.
+    runs.write_json(results / entry.name / campaign.PROGRESS, {"update": 1, "env_steps": 64, "episodes": [0, 0]})
+    (results / entry.name / runs.PORTABLE).unlink()  # what --unpack leaves: progress.json, no checkpoint
+    json_path, md_path = campaign.transfer_report(results, tmp_path / "again", [2, 3], episodes=2)
+    assert runs.read_json(json_path)["runs"] == [row]
+    assert f"| {entry.name} * | 2 | 64 |" in md_path.read_text() and "scored when its parameters" in md_path.read_text()
+    assert campaign.transfer_report(results, tmp_path / "other", [2, 5], episodes=2) == []
+    assert campaign.transfer_report(results, tmp_path / "other", [2], episodes=3) == []
+    runs.write_json(results / entry.name / campaign.PROGRESS, {"update": 2, "env_steps": 128, "episodes": [0, 0]})
+    assert campaign.transfer_report(results, tmp_path / "other", [2], episodes=2) == []
 
 
 def test_each_ended_run_is_bundled_at_once_so_a_killed_call_returns_it(tmp_path, monkeypatch):

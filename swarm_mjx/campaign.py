@@ -1001,9 +1001,9 @@ def transfer_report(
         if cfg.env.scene != scene:
             continue
         kept_file = results / name / TRANSFER
-        kept = runs.read_json(kept_file) if kept_file.is_file() else {"episodes": episodes, "key": seed, "sizes": {}}
-        if (kept["episodes"], kept["key"]) != (episodes, seed):
-            kept = {"episodes": episodes, "key": seed, "sizes": {}}  # scored otherwise: not comparable
+        kept = runs.read_json(kept_file) if kept_file.is_file() else {}
+        if (kept.get("episodes"), kept.get("key")) != (episodes, seed):  # none, or scored otherwise: not comparable
+            kept = {"episodes": episodes, "key": seed, "sizes": {}}
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "trained_n": cfg.env.n_agents, "env_steps": meta["env_steps"]}
         if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):

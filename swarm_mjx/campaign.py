@@ -60,6 +60,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+import swarm_mjx
 from swarm_mjx import config, driver, runs
 from swarm_mjx.config import Config
 
@@ -241,7 +242,10 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
       committed version stays in git's history): the device's working tree holds 64 MiB, and the ladder's
       sources alone came to 45 MB on 2026-12-22;
     - the checkpoint (``portable.npz``, about 3 MB a seed) of every unfinished run that has one: without it the
-      run cannot continue in another checkout (``train`` never restarts it).
+      run cannot continue in another checkout (``train`` never restarts it);
+    - the parameters of each scene and network's best finished run (``best_finished``), what a later session ships
+      (``scripts/ship_policy.py``): on 2026-12-23 the best formation-6 run's were lost once it finished, as no
+      later run started from it.
 
     Returns the files re-included, sorted. Every other run's ``params.npz`` and ``portable.npz`` stay ignored (they
     would grow the repository by a few hundred MB over the grid); a checkpoint committed while its run was
@@ -250,7 +254,7 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
     for entries in manifests:
         by_name = {e.name: e for e in entries}
         waiting = {e.source for e in entries if e.source is not None and not finished(results / e.name, e)}
-        for source in sorted(waiting):
+        for source in sorted(waiting | set(best_finished(entries, results))):
             folder = results / source
             if not source_finished(folder, source, by_name):
                 continue
@@ -269,6 +273,29 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
         "# so that any checkout can go on: finished curriculum sources' parameters, unfinished runs' checkpoints",
     )
     return sorted(kept)
+
+
+BEST_SUCCESS = 0.5
+"""The final greedy success (``eval.json``) a run needs to be its scene and network's best (``best_finished``)."""
+
+
+def best_finished(entries: list[Entry], results: Path) -> list[str]:
+    """Per scene and network (``GNNConfig.label``), the finished run of ``entries`` with the most agents, and of
+    those the highest final greedy success, among those that reach ``BEST_SUCCESS`` and whose parameters are here
+    (``params.npz`` or the checkpoint): what to ship. Names, sorted. Soccer has no success rate and so no best
+    here: its cross-play (``--versus``) ranks its runs."""
+    best: dict[tuple[str, str], tuple[int, float, str]] = {}
+    for e in entries:
+        folder = results / e.name
+        if not finished(folder, e) or runs.params_file(folder) is None:
+            continue
+        success = runs.read_json(folder / "eval.json").get("success_rate")
+        if success is None or success < BEST_SUCCESS:
+            continue
+        n = swarm_mjx.config_for(e.cfg.env.scene, **e.cfg.env.overrides()).n_agents
+        key, rank = (e.cfg.env.scene, e.cfg.network.label), (n, success, e.name)
+        best[key] = max(best.get(key, rank), rank)
+    return sorted(name for _, _, name in best.values())
 
 
 def _write_keep_ignore(results: Path, paths: list[Path], *comment: str) -> None:

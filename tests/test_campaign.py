@@ -428,11 +428,40 @@ def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(t
     assert ignored == [f"results/{sparse_cur.name}/{runs.PARAMS}", f"results/{sparse_cur.name}/{runs.PORTABLE}"]
     assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == kept  # again: the same
     # Once the only run it starts has finished, the source's parameters are no longer kept (only tracked ones
-    # would stay, for tracked_unneeded to name); the unfinished run's checkpoint still is.
+    # would stay, for tracked_unneeded to name); the unfinished run's checkpoint still is, and the parameters of
+    # the sparse network's best run, now the larger curriculum run.
     _fake_run(results / sparse_cur.name, sparse_cur.cfg.learner.num_updates, evaluated=True)
     runs.save_params_only(results / sparse_cur.name / runs.PORTABLE, results / sparse_cur.name / runs.PARAMS)
-    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == [kept[0]]
-    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur], [short, sparse_cur]], results) == [kept[0]]
+    best = results / sparse_cur.name / runs.PARAMS
+    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur]], results) == [kept[0], best]
+    assert campaign.keep_needed([[short, dense, sparse_cur, dense_cur], [short, sparse_cur]], results) == [
+        kept[0],
+        best,
+    ]
+
+
+def test_best_finished_is_the_largest_run_that_learnt_per_scene_and_network(tmp_path):
+    """What a later session ships: per scene and network, the finished run with the most agents and then the
+    highest final success, among those reaching ``BEST_SUCCESS`` whose parameters are here; none for soccer."""
+    short, dense, sparse_cur, dense_cur = campaign.expand(CURRICULUM)
+    entries, results = [short, dense, sparse_cur, dense_cur], tmp_path / "results"
+    assert campaign.best_finished(entries, results) == []
+    for e in entries:
+        _fake_run(results / e.name, e.cfg.learner.num_updates, evaluated=True)
+    assert campaign.best_finished(entries, results) == sorted([sparse_cur.name, dense_cur.name])
+    runs.write_json(results / sparse_cur.name / "eval.json", {"success_rate": campaign.BEST_SUCCESS - 0.01})
+    (results / dense_cur.name / runs.PORTABLE).unlink()  # its parameters are nowhere here
+    assert campaign.best_finished(entries, results) == sorted([short.name, dense.name])
+    _fake_run(results / short.name, short.cfg.learner.num_updates - 1, evaluated=True)  # not finished
+    assert campaign.best_finished(entries, results) == [dense.name]
+    # kept as a finished source's are: the parameters alone, written from the checkpoint (beside the unfinished
+    # run's checkpoint)
+    kept = [results / dense.name / runs.PARAMS, results / short.name / runs.PORTABLE]
+    assert campaign.keep_needed([entries], results) == kept and kept[0].is_file()
+    (soccer,) = campaign.expand({**MANIFEST, "grid": [{"scene": "soccer", "n_agents": 4, "attention": "sparse"}]})
+    _fake_run(results / soccer.name, soccer.cfg.learner.num_updates, evaluated=True)
+    runs.write_json(results / soccer.name / "eval.json", {"draw": 1.0})
+    assert campaign.best_finished([soccer], results) == []
 
 
 def test_rerun_moves_a_run_aside_so_it_trains_again(tmp_path):

@@ -14,21 +14,20 @@ wall clock and writes its bundles (at most 16 MiB each) into --bundle-out; --unp
 from where the next --budget call continues. Commit results/. The checkpoints (results/*/portable.npz, about
 3 MB a seed) and a finished run's parameters alone (results/*/params.npz, about 1 MB a seed) are git-ignored but
 for what a later call needs, which --unpack re-includes in results/.gitignore: the parameters of finished
-curriculum sources and the checkpoints of unfinished runs (what is not committed stays on the machine that
-unpacks, and a later session's checkout lacks it); it names with "git rm --cached" the ones committed earlier
-that no later call needs any more (a checkpoint stays tracked when its run finishes, and every committed version
-of it stays in the history); each run's progress.json keeps its counters. A GPU call carries every tracked
-file (64 MiB with the wheels): --device-trim untracks, for one call, the committed checkpoints the next --budget
-call of --manifest does not need (it keeps at most --carry-limit-mib MiB of them, in the order the call takes the
-runs); --device-untrim or the next --unpack tracks them again (commit nothing in between). --carry prints the
-same checkpoints as a carry list (at most 7 paths), for checkpoints that are not committed. A run whose
-checkpoint did not travel is skipped, not restarted.
+curriculum sources and of each scene and network's best run (to ship), and the checkpoints of unfinished runs
+(what is not committed stays on the machine that unpacks, and a later session's checkout lacks it); it names
+with "git rm --cached" the ones committed earlier that no later call needs any more (a checkpoint stays tracked
+when its run finishes, and every committed version of it stays in the history); each run's progress.json keeps
+its counters. A GPU call carries every tracked file (64 MiB with the wheels): --device-trim untracks, for one
+call, the committed checkpoints the next --budget call of --manifest does not need (it keeps at most
+--carry-limit-mib MiB of them, in the order the call takes the runs); --device-untrim or the next --unpack
+tracks them again (commit nothing in between). --carry prints the same checkpoints as a carry list (at most 7
+paths), for checkpoints that are not committed. A run whose checkpoint did not travel is skipped, not restarted.
 While a run trains, the call compiles the next run's programs in a background thread (--no-compile-ahead: each
 as it starts); the runs train the same either way, and compile_time vs compile_ahead_time in their metrics say
 what it spared. --rerun moves runs' folders to results/archive/ so that the next call trains them from scratch:
 for a finished curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
-See swarm_mjx/campaign.py.
-"""
+See swarm_mjx/campaign.py."""
 
 from __future__ import annotations
 

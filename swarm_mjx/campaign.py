@@ -1006,6 +1006,44 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
     return [out / "versus.json", out / "versus.md"]
 
 
+def blocks_report(results: Path, out: Path, episodes: int = 16, seed: int = 11) -> list[Path]:
+    """Every run of ``results/`` with per-head attention weights and its parameters here: its learned graph's block
+    structure (``swarm_mjx.blocks``: the weight an agent gives itself, its own group and the other groups, and the
+    exact zeros of each, per hop), over ``episodes`` greedy episodes a seed (key ``seed``, the same for every
+    run), mean and spread over seeds. Writes ``blocks.json`` and ``blocks.md`` into ``out``; returns them (none
+    where no run qualifies)."""
+    import jax
+
+    from swarm_mjx import blocks, restore
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    rows = []
+    for name, cfg in _runs(results):
+        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+            print(f"{name}: left out of the blocks table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here")
+            continue
+        env, network, params, cfg = restore.load_seeds(results / name)
+        per_seed = blocks.measure(env, network, blocks.seed_params(params, cfg.run.num_seeds), keys)
+        if per_seed is None:
+            print(f"{name}: left out of the blocks table: its network has no per-head attention weights")
+            continue
+        meta = progress(results / name) or {"env_steps": 0}
+        rows.append(
+            {"run": name, "seeds": cfg.run.num_seeds, "env_steps": meta["env_steps"], **blocks.summarise(per_seed)}
+        )
+    if not rows:
+        return []
+    out.mkdir(parents=True, exist_ok=True)
+    runs.write_json(out / "blocks.json", {"episodes_per_seed": episodes, "key": seed, "runs": rows})
+    head = (
+        f"Greedy play, {episodes} episodes a seed (env 0's weights each step), mean ± std over seeds: the weight a row "
+        "gives the agent itself, the other agents of its group (formation's sub-team at the episode's end, soccer's "
+        "team) and the other groups, per entry, and the fraction of exact zeros (swarm_mjx.blocks)."
+    )
+    (out / "blocks.md").write_text(head + "\n\n" + blocks.markdown(rows))
+    return [out / "blocks.json", out / "blocks.md"]
+
+
 def transfer_report(
     results: Path, out: Path, sizes: list[int], episodes: int = 64, seed: int = 11, scene: str = "coverage"
 ) -> list[Path]:

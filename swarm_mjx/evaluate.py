@@ -56,15 +56,17 @@ def at_size(scene: str, n: int, network, params, seed: int, num_episodes: int = 
 
 
 def _policy_with_heads(network, params) -> acting.Policy:
-    """The greedy policy, its attention ``(comm_graph [E, N, N], per-head weights of env 0 or None)``: the
-    network's ``aux["agent_attention"]`` [L, R, H, N, N] (every hop, relation and head) where it has one.
+    """The greedy policy, its attention ``(comm_graph [E, N, N], per-head weights and their mask of env 0 or
+    None)``: the network's ``aux["agent_attention"]`` [L, R, H, N, N] (every hop, relation and head) and
+    ``aux["agent_mask"]`` where it has them.
     Env 0's forward is run a second time for it, so the rollout keeps one env's weights, not E's."""
     greedy = acting.greedy_policy(network, params)
 
     def policy(obs, key):
         actions, graph = greedy(obs, key)
         _, _, aux = network.apply(params, jax.tree.map(lambda x: x[0], obs))
-        return actions, (graph, aux.get("agent_attention"))
+        heads = (aux["agent_attention"], aux["agent_mask"]) if "agent_attention" in aux else None
+        return actions, (graph, heads)
 
     return policy
 
@@ -83,17 +85,74 @@ def evaluate(env, network, params, key, num_episodes: int = 64) -> dict[str, Any
     ``episode_length``, ``attention``: the mean communication graph [N, N] of episode 0,
     ``head_attention``: that episode's mean weights per hop, relation and head [L, R, H, N, N] (None for a
     network without them; ``attention`` is its last hop, mean over heads, summed over relations), and
-    ``final``: that episode's last ``Snapshot`` in the world frame (to group agents in plots).
+    ``final``: that episode's last ``Snapshot`` in the world frame (to group agents in plots), and, for a
+    network with per-head weights, ``blocks``: ``block_structure`` of episode 0's weights, step by step, in the
+    scene's ``agent_groups`` at ``final`` (JSON-ready).
     """
     rec = jax.device_get(_evaluate_program(env, network, num_episodes)(params, key))
     out: dict[str, Any] = {"episodes": num_episodes, **{k: float(v) for k, v in _scores(env, rec).items()}}
     (graph, heads), live0 = rec["attention"], rec["alive"][:, 0]
     out["attention"] = graph[:, 0][live0].mean(0)  # [N, N], episode 0
-    out["head_attention"] = None if heads is None else heads[live0].mean(0)  # [L, R, H, N, N]
+    out["head_attention"] = None if heads is None else heads[0][live0].mean(0)  # [L, R, H, N, N]
     last = int(live0.sum()) - 1
     qpos, mocap = rec["qpos"][last, 0], rec["mocap_pos"][last, 0]
     out["final"] = jax.device_get(env.snapshot(qpos, np.zeros(env.mj_model.nv, qpos.dtype), mocap))
+    if heads is not None:
+        order, bounds = env.agent_groups(out["final"])
+        out["blocks"] = block_structure(heads[0][live0], heads[1][live0], group_labels(order, bounds))
     return out
+
+
+def group_labels(order: np.ndarray, bounds: list[int]) -> np.ndarray:
+    """Each agent's group [N] (0, 1, ...) from ``agent_groups``' order and group boundaries."""
+    labels = np.zeros(len(order), int)
+    for k, (lo, hi) in enumerate(itertools.pairwise([0, *bounds, len(order)])):
+        labels[np.asarray(order)[lo:hi]] = k
+    return labels
+
+
+def block_structure(weights: np.ndarray, mask: np.ndarray, groups: np.ndarray) -> dict[str, Any]:
+    """How the attention splits between an agent's own group (team, formation sub-team) and the others.
+
+    Args:
+      weights: per-step weights ``[T, L, R, H, N, N]`` (steps, hops, relations, heads; row i attends to j).
+      mask: bool, the allowed entries, broadcastable to ``weights`` (``aux["agent_mask"]`` per step).
+      groups: each agent's group ``[N]`` (``group_labels``).
+
+    Returns ``{"zeros": fraction of exact zeros among all allowed entries, "hops": [[per relation {"self": side,
+    "within": side, "across": side}] per hop]}``: ``self`` the diagonal (where the adjacency allows it),
+    ``within`` the other agents of the row's group, ``across`` the other groups; a side being ``{"entries":
+    allowed entries a step and head, "mass": the weight a row gives that side (mean over steps, heads and rows
+    having such entries), "mean_weight": per entry, "zeros": fraction of exact zeros}`` (values None for a side
+    without entries, as the teammates' relation has none across teams). Each relation's row sums to 1, so in a
+    team game with one relation per side the mass across is 1 by construction, and the zeros tell the blocks
+    apart."""
+    weights = np.asarray(weights, np.float64)
+    mask = np.broadcast_to(np.asarray(mask, bool), weights.shape)
+    same = np.asarray(groups)[:, None] == np.asarray(groups)[None, :]  # [N, N]
+    own = np.eye(len(same), dtype=bool)
+    _, num_hops, num_rel, num_heads, _, _ = weights.shape
+    hops = []
+    for hop in range(num_hops):
+        relations = []
+        for r in range(num_rel):
+            w, allowed = weights[:, hop, r], mask[:, hop, r]  # [T, H, N, N]
+            sides = {}
+            for side, pick in (("self", own), ("within", same & ~own), ("across", ~same)):
+                m = allowed & pick
+                rows = m.any(-1)  # [T, H, N]
+                if not rows.any():
+                    sides[side] = {"entries": 0, "mass": None, "mean_weight": None, "zeros": None}
+                    continue
+                sides[side] = {
+                    "entries": int(m.sum() / (m.shape[0] * num_heads)),
+                    "mass": float(np.where(m, w, 0.0).sum(-1)[rows].mean()),
+                    "mean_weight": float(w[m].mean()),
+                    "zeros": float((w[m] == 0).mean()),
+                }
+            relations.append(sides)
+        hops.append(relations)
+    return {"zeros": float((weights[mask] == 0).mean()) if mask.any() else None, "hops": hops}
 
 
 def compile_evaluate(env, network, params, num_episodes: int = 64) -> None:

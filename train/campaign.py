@@ -7,6 +7,7 @@ python train/campaign.py --status --manifest train/campaign.json                
 python train/campaign.py --rerun coverage-3-sparse --manifest train/campaign-ladder.json   # train it again
 python train/campaign.py --report                              # figures and tables into docs/results/campaign/
 python train/campaign.py --report --versus 64         # and each soccer run against random and scripted play
+python train/campaign.py --report --blocks 16         # and each run's graph: attention within vs across groups
 python train/campaign.py --report --transfer 10 60 120   # and each coverage run at other team sizes, no retraining
 
 A --budget call trains the manifest's unfinished runs (smallest first) from results/ for that many seconds of
@@ -86,6 +87,9 @@ def main(argv=None) -> int:
         "--versus", type=int, metavar="EPISODES", help="with --report: soccer runs against random and scripted play"
     )
     p.add_argument(
+        "--blocks", type=int, metavar="EPISODES", help="with --report: each run's graph within vs across groups"
+    )
+    p.add_argument(
         "--transfer",
         type=int,
         nargs="+",
@@ -93,6 +97,8 @@ def main(argv=None) -> int:
         help="with --report: every coverage run played at these team sizes without retraining (the paper: 10 60 120)",
     )
     args = p.parse_args(argv)
+    if args.blocks is not None and (not args.report or args.blocks < 1):
+        p.error("--blocks EPISODES needs --report and EPISODES >= 1")
     if args.versus is not None and (not args.report or args.versus < 1):
         p.error("--versus EPISODES needs --report and EPISODES >= 1")
     if args.transfer is not None and (not args.report or min(args.transfer) < 1):
@@ -124,6 +130,8 @@ def main(argv=None) -> int:
             written = campaign.report(args.results, args.report_out)
             if args.versus is not None:
                 written += campaign.versus_report(args.results, args.report_out, args.versus)
+            if args.blocks is not None:
+                written += campaign.blocks_report(args.results, args.report_out, args.blocks)
             if args.transfer is not None:
                 written += campaign.transfer_report(args.results, args.report_out, args.transfer)
             for path in written:

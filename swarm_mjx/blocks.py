@@ -45,37 +45,24 @@ def _spread(values) -> dict[str, Any]:
     return {"mean": float(np.mean(values)), "std": float(np.std(values)), "seeds": np.round(values, 4).tolist()}
 
 
+def _merge(trees: list, reduce):
+    """``trees`` of one structure (dicts, lists, None) merged leaf by leaf with ``reduce`` over the list of leaves;
+    an ``entries`` count is the same in every tree and kept as it is."""
+    first = trees[0]
+    if first is None:
+        return None
+    if isinstance(first, dict):
+        return {k: first[k] if k == "entries" else _merge([t[k] for t in trees], reduce) for k in first}
+    if isinstance(first, list):
+        return [_merge([t[i] for t in trees], reduce) for i in range(len(first))]
+    return reduce(trees)
+
+
 def summarise(per_seed: list[list[dict]]) -> dict[str, Any]:
     """Mean and std over seeds of each seed's mean over its episodes; ``per_seed[s][e]`` a ``block_structure``.
     ``{"zeros": spread, "hops": [{side: {"entries", stat: spread} or None}]}``."""
-    seeds = []
-    for episodes in per_seed:
-        hops = [sides(b) for b in episodes]
-        seed = {"zeros": float(np.mean([b["zeros"] for b in episodes])), "hops": []}
-        for h, first in enumerate(hops[0]):
-            seed["hops"].append(
-                {
-                    side: None
-                    if first[side] is None
-                    else {
-                        "entries": first[side]["entries"],
-                        **{k: np.mean([e[h][side][k] for e in hops]) for k in STATS},
-                    }
-                    for side in SIDES
-                }
-            )
-        seeds.append(seed)
-    out: dict[str, Any] = {"zeros": _spread([s["zeros"] for s in seeds]), "hops": []}
-    for h, hop in enumerate(seeds[0]["hops"]):
-        out["hops"].append(
-            {
-                side: None
-                if got is None
-                else {"entries": got["entries"], **{k: _spread([s["hops"][h][side][k] for s in seeds]) for k in STATS}}
-                for side, got in hop.items()
-            }
-        )
-    return out
+    means = [_merge([{"zeros": b["zeros"], "hops": sides(b)} for b in episodes], np.mean) for episodes in per_seed]
+    return _merge(means, _spread)
 
 
 def markdown(rows: list[dict]) -> str:

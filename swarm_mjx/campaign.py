@@ -886,6 +886,12 @@ def _outcome(rows: list[dict]) -> str:
     return "success_rate" if "success_rate" in keys else keys[0]
 
 
+def _loadable(folder: Path) -> bool:
+    """Whether ``restore.load_seeds`` finds parameters in a run folder (an exact or portable checkpoint, or the
+    parameters alone)."""
+    return runs.params_file(folder) is not None or runs.Checkpoints.has_any(folder)
+
+
 def _runs(results: Path) -> list[tuple[str, Config]]:
     folders = sorted(p for p in results.iterdir() if (p / "config.json").is_file()) if results.is_dir() else []
     return [(p.name, config.read(p / "config.json")) for p in folders]
@@ -962,7 +968,7 @@ def versus_report(results: Path, out: Path, episodes: int = 64, seed: int = 7) -
     for name, cfg in _runs(results):
         if cfg.env.scene != "soccer":
             continue
-        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+        if not _loadable(results / name):
             print(
                 f"{name}: left out of the versus table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here",
                 flush=True,
@@ -1019,7 +1025,7 @@ def blocks_report(results: Path, out: Path, episodes: int = 16, seed: int = 11) 
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     rows = []
     for name, cfg in _runs(results):
-        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+        if not _loadable(results / name):
             print(f"{name}: left out of the blocks table: neither {runs.PORTABLE} nor {runs.PARAMS} of it is here")
             continue
         env, network, params, cfg = restore.load_seeds(results / name)
@@ -1071,7 +1077,7 @@ def transfer_report(
             kept = {"episodes": episodes, "key": seed, "sizes": {}}
         meta = progress(results / name) or {"env_steps": 0}
         row: dict[str, Any] = {"run": name, "trained_n": cfg.env.n_agents, "env_steps": meta["env_steps"]}
-        if runs.params_file(results / name) is None and not runs.Checkpoints.has_any(results / name):
+        if not _loadable(results / name):
             if kept.get("env_steps") != meta["env_steps"] or not all(str(n) in kept["sizes"] for n in sizes):
                 print(f"{name}: left out of the transfer table: neither {runs.PORTABLE} nor {runs.PARAMS} is here")
                 continue

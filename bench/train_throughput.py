@@ -33,6 +33,8 @@ Speed settings (``--settings``), the network and PPO options each names (``SETTI
           the whole adaptive normaliser as one fused Pallas kernel per pass (``normaliser_kernel="fused"``);
           ``fast-entity``: the entity encoder inside the entity attention's fused kernels
           (``entity_kernel="pallas"``); ``fast-pallas-entity``: with the Pallas normaliser as well;
+          ``...-enc1``: a cheaper variant, not the paper's network, with a one-layer entity encoder
+          (``entity_layers=1``; ``GNNConfig.entity_layers``, label suffix "-enc1");
   one row per lever alone on top of ``main`` (``+fold``, ``+pairwise``, ``+remat``, ``+one-forward``).
 """
 
@@ -82,6 +84,15 @@ SETTINGS: dict[str, dict] = {
     "fast-fused": {**_FAST, "normaliser_kernel": "fused"},
     "fast-entity": {**_FAST, "entity_kernel": "pallas"},
     "fast-pallas-entity": {**_FAST, "normaliser_kernel": "pallas", "entity_kernel": "pallas"},
+    # a cheaper named variant, not the paper's network: a one-layer entity encoder (label suffix "-enc1")
+    "fast-enc1": {**_FAST, "entity_layers": 1},
+    "fast-pallas-acc-hidden-enc1": {**_FAST, "normaliser_kernel": "pallas-acc-hidden", "entity_layers": 1},
+    "fast-pallas-acc-hidden-bf16-enc1": {
+        **_FAST,
+        "normaliser_kernel": "pallas-acc-hidden",
+        "dtype": "bfloat16",
+        "entity_layers": 1,
+    },
 }
 SCENE_AGENTS = {"coverage": 30, "formation": 20, "soccer": 20}
 FORWARD_BATCH = 256

@@ -96,6 +96,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         sparse_init=args.sparse_init,
         entity_attention=args.entity_attention,
         activations=args.activations,
+        entity_layers=args.entity_layers,
     )
     learner = LEARNERS["ppo"].make(learner_cfg, network_cfg, env)
     per_call = max(1, args.eval_every // learner.steps_per_update)
@@ -138,6 +139,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "learning_rate": lr,
         "normaliser_lr_scale": learner_cfg.normaliser_lr_scale,
         "activations": network_cfg.activations,
+        "entity_layers": network_cfg.entity_layers,
         "episode_length": episode_length,
         "to_50": steps_to(curve, 0.5),
         "to_80": steps_to(curve, 0.8),
@@ -166,6 +168,9 @@ def main() -> None:
     )
     p.add_argument(
         "--activations", choices=("float32", "bfloat16"), default="float32", help="the network's activations' dtype"
+    )
+    p.add_argument(
+        "--entity-layers", type=int, default=2, help="the entity encoder's layers: 2 (the paper) or 1 (a variant)"
     )
     p.add_argument("--total-steps", type=int, default=200_000)
     p.add_argument("--eval-every", type=int, default=16_384, help="env steps between greedy evaluations")

@@ -442,6 +442,32 @@ def test_entity_attention_can_have_its_own_normaliser() -> None:
         make_network("sparse", entity_attention="soft")
 
 
+def test_one_layer_entity_encoder_is_a_named_variant() -> None:
+    """entity_layers=1 (the cheaper variant): the entity encoder has one layer and the network still runs and
+    normalises; its label says so, and the fused entity kernels (a two-layer encoder) and bad values are refused."""
+    from swarm_mjx.learners.ppo import GNNConfig
+
+    obs = random_obs(28, N_AGENTS, N_ENTITIES)
+    net = make_network("sparse", hidden=32, qkv_dim=32, entity_layers=1)
+    params = net.init(jax.random.key(29), obs)
+    assert sorted(params["params"]["entity_encoder"]) == ["Dense_0"]
+    assert sorted(make_network("sparse", hidden=32, qkv_dim=32).init(jax.random.key(29), obs)["params"][
+        "entity_encoder"
+    ]) == ["Dense_0", "Dense_1"]  # fmt: skip
+    logits, value, aux = jax.jit(net.apply)(params, obs)
+    assert logits.shape == (N_AGENTS, 5) and bool(jnp.isfinite(value).all())
+    np.testing.assert_allclose(aux["entity_attention"].sum(-1), 1.0, atol=1e-5)
+    assert GNNConfig(entity_layers=1).label == "sparse-enc1" and GNNConfig().label == "sparse"
+    with pytest.raises(ValueError, match="entity_layers must be an int >= 1"):
+        make_network("sparse", entity_layers=0)
+    with pytest.raises(ValueError, match="two-layer entity encoder"):
+        make_network("sparse", entity_layers=1, entity_kernel="pallas")
+    with pytest.raises(ValueError, match="--entity-layers 2 or --entity-kernel xla"):
+        GNNConfig(entity_layers=1, entity_kernel="pallas").validate()
+    with pytest.raises(ValueError, match="entity_layers must be an integer >= 1"):
+        GNNConfig(entity_layers=0).validate()
+
+
 def test_attention_sparsity_counts_exact_zeros() -> None:
     weights = jnp.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
     mask = jnp.array([[True, True, True], [True, True, False]])

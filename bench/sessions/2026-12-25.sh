@@ -18,7 +18,9 @@
 #   PART=4: the campaign for CAMPAIGN_S (default 300) seconds (the bf16 chain first), then PART=3's formation rows.
 #           (Ran on 2026-12-24, one H200.)
 #   PART=5: #15's table where it has no row on the current code: formation-20 and soccer-20 with sparsemax at
-#           4096 envs, then the three scenes at 1024 envs (sparse with the default on one GPU, dense, sparsemax).
+#           4096 envs; coverage-30 sparse with the cheaper named variant, a one-layer entity encoder ("-enc1"), in
+#           float32 and bfloat16 beside the default in one process; then the three scenes at 1024 envs (sparse with the default on one GPU, dense,
+#           sparsemax).
 #   The campaign (#16) is also its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.
@@ -44,6 +46,9 @@ elif [ "$PART" = 5 ]; then  # 2026-12-24: the rows #15's table still lacks, one 
   step formation_sparsemax 100 $TT --scenes formation --attentions sparsemax --settings fast $Q \
     --out "$W/formation_sparsemax.json"
   step soccer_sparsemax 100 $TT --scenes soccer --attentions sparsemax --settings fast $Q --out "$W/soccer_sparsemax.json"
+  # the cheaper named variant (a one-layer entity encoder, "-enc1"; not the paper's network) beside the default
+  step coverage_enc1 210 $TT --scenes coverage --attentions sparse --settings fast-pallas-acc-hidden \
+    fast-pallas-acc-hidden-enc1 fast-pallas-acc-hidden-bf16-enc1 $Q --out "$W/coverage_enc1.json"
   Q1="--no-peer --no-phases --no-analysis --num-envs 1024"
   step b1024_sparse 200 $TT --scenes coverage formation soccer --attentions sparse --settings fast-pallas-acc-hidden \
     $Q1 --out "$W/b1024_sparse.json"

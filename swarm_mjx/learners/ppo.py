@@ -65,6 +65,12 @@ class GNNConfig:
     speed, and slower: on an H100 (2026-12-22) the fused logits' gradient took 1.8-2.9x XLA's at 64 and 32 pairs a
     block (128 do not fit a Hopper SM's shared memory), so not the default (docs/BENCHMARKS.md)."""
 
+    entity_layers: int = 2
+    """Layers of the entity encoder: 2, the paper's, or 1, a cheaper variant (label suffix "-enc1"; as matrl's
+    one-layer encoders) that drops the second 128-wide layer over the N x M agent-entity pairs, the largest
+    share of the update's memory traffic at coverage-30 (docs/BENCHMARKS.md). A different network, so parameters
+    of one do not load into the other."""
+
     @property
     def has_adaptive_normaliser(self) -> bool:
         """Whether either attention uses the paper's adaptive normaliser (what ``sparse_init`` and the
@@ -83,6 +89,8 @@ class GNNConfig:
                 label += f"-{self.sparse_pool}"  # the pool acts on the entity attention alone here
         if self.sparse_init != "paper" and self.has_adaptive_normaliser:
             label += f"-init-{self.sparse_init}"
+        if self.entity_layers != 2:
+            label += f"-enc{self.entity_layers}"
         return label
 
     def kernel(self) -> str:
@@ -92,7 +100,12 @@ class GNNConfig:
         return "pallas-acc-hidden" if one_gpu() else "xla"
 
     def validate(self) -> None:
-        check_positive(self, ("hidden",))
+        check_positive(self, ("hidden", "entity_layers"))
+        if self.entity_kernel == "pallas" and self.entity_layers != 2:
+            raise ValueError(
+                f"--entity-kernel pallas fuses the paper's two-layer entity encoder, but --entity-layers is "
+                f"{self.entity_layers}: use --entity-layers 2 or --entity-kernel xla"
+            )
         if self.entity_kernel == "pallas" and self.activations != "float32":
             raise ValueError(
                 f"--entity-kernel pallas computes in float32, but --activations is {self.activations}: "
@@ -114,6 +127,7 @@ class GNNConfig:
             entity_kernel=self.entity_kernel,
             entity_attention=None if self.entity_attention == "same" else self.entity_attention,
             dtype=dtype,
+            entity_layers=self.entity_layers,
         )
 
 

@@ -118,6 +118,9 @@ class SwarmGNN(nn.Module):
         plain sparsemax; ``AdaptiveSparsemax.start``). Only the sparse normalisers read it.
       dtype: activations' dtype, e.g. ``jnp.bfloat16`` (parameters stay float32; attention logits, the
         normalisers, the policy logits and values are float32). None: float32 throughout.
+      entity_layers: layers of the entity encoder f_e: 2, the paper's (every MLP here has two), or 1, a cheaper
+        variant (as matrl's one-layer encoders): the ``[N, M, hidden]`` path loses its second 128-wide layer,
+        about a third of coverage-30's forward FLOPs. A different network, not a speed setting.
     """
 
     attention: str = "sparse"
@@ -135,6 +138,7 @@ class SwarmGNN(nn.Module):
     sparse_pool: str = "sum"
     sparse_init: str = "paper"
     dtype: Any = None
+    entity_layers: int = 2
 
     @property
     def num_relations(self) -> int:
@@ -164,7 +168,7 @@ class SwarmGNN(nn.Module):
         check_pool(self.sparse_pool)
         check_sparse_init(self.sparse_init)
         check_kernel(self.normaliser_kernel)
-        check_entity_kernel(self.entity_kernel, self.fold_entity_attention, self.dtype)
+        check_entity_kernel(self.entity_kernel, self.fold_entity_attention, self.dtype, self.entity_layers)
         entity_normaliser = check_attention(self.entity_attention or self.attention)
         x_self = jnp.asarray(obs.self, jnp.float32)
         entities = jnp.asarray(obs.entities, jnp.float32)
@@ -181,7 +185,8 @@ class SwarmGNN(nn.Module):
             (w1, b1), (w2, b2) = _MLPParams(width, name="entity_encoder")(entities.shape[-1])
             ent, encoder = entities, (w1, b1, w2, b2)
         else:
-            ent, encoder = MLP(width, dtype=dt, name="entity_encoder")(entities), None  # [N, M, D]
+            ent_width = (self.hidden,) * self.entity_layers
+            ent, encoder = MLP(ent_width, dtype=dt, name="entity_encoder")(entities), None  # [N, M, D]
         ent_att = MultiHeadAttention(
             entity_normaliser,
             self.qkv_dim,
@@ -235,15 +240,21 @@ class SwarmGNN(nn.Module):
 ENTITY_KERNELS: tuple[str, ...] = ("xla", "pallas")  # the normaliser's KERNELS have "fused" too, this path not
 
 
-def check_entity_kernel(kernel: str, fold: bool, dtype: Any) -> str:
-    """Return ``kernel`` if it names a way to run the entity path that fits ``fold`` and ``dtype``, else raise a
-    ValueError saying what was expected."""
+def check_entity_kernel(kernel: str, fold: bool, dtype: Any, layers: int = 2) -> str:
+    """Return ``kernel`` if it names a way to run the entity path that fits ``fold``, ``dtype`` and the encoder's
+    ``layers``, else raise a ValueError saying what was expected."""
+    if isinstance(layers, bool) or not isinstance(layers, int) or layers < 1:
+        raise ValueError(f"entity_layers must be an int >= 1 (the paper: 2); got {layers!r}")
     if kernel not in ENTITY_KERNELS:
         raise ValueError(f"unknown entity_kernel {kernel!r}; valid: {', '.join(ENTITY_KERNELS)}")
     if kernel == "pallas" and not fold:
         raise ValueError("entity_kernel='pallas' needs fold_entity_attention=True (the kernels fold the keys)")
     if kernel == "pallas" and dtype is not None and jnp.dtype(dtype) != jnp.float32:
         raise ValueError(f"entity_kernel='pallas' computes in float32; got dtype {jnp.dtype(dtype)} (use 'xla')")
+    if kernel == "pallas" and layers != 2:
+        raise ValueError(
+            f"entity_kernel='pallas' fuses a two-layer entity encoder; got entity_layers={layers} (use 'xla')"
+        )
     return kernel
 
 
@@ -272,7 +283,12 @@ def make_network(attention: str, num_actions: int = 5, multi_relational: bool = 
     check_pool(kw.get("sparse_pool", "sum"))
     check_sparse_init(kw.get("sparse_init", "paper"))
     check_kernel(kw.get("normaliser_kernel", "xla"))
-    check_entity_kernel(kw.get("entity_kernel", "xla"), kw.get("fold_entity_attention", True), kw.get("dtype"))
+    check_entity_kernel(
+        kw.get("entity_kernel", "xla"),
+        kw.get("fold_entity_attention", True),
+        kw.get("dtype"),
+        kw.get("entity_layers", 2),
+    )
     if kw.get("entity_attention") is not None:
         check_attention(kw["entity_attention"])
     fields = set(SwarmGNN.__dataclass_fields__) - {"parent", "name"}

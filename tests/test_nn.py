@@ -448,12 +448,14 @@ def test_one_layer_entity_encoder_is_a_named_variant() -> None:
     from swarm_mjx.learners.ppo import GNNConfig
 
     obs = random_obs(28, N_AGENTS, N_ENTITIES)
+
+    def encoder_layers(layers: int) -> list[str]:
+        params = make_network("sparse", hidden=32, qkv_dim=32, entity_layers=layers).init(jax.random.key(29), obs)
+        return sorted(params["params"]["entity_encoder"])
+
+    assert encoder_layers(1) == ["Dense_0"] and encoder_layers(2) == ["Dense_0", "Dense_1"]
     net = make_network("sparse", hidden=32, qkv_dim=32, entity_layers=1)
     params = net.init(jax.random.key(29), obs)
-    assert sorted(params["params"]["entity_encoder"]) == ["Dense_0"]
-    assert sorted(make_network("sparse", hidden=32, qkv_dim=32).init(jax.random.key(29), obs)["params"][
-        "entity_encoder"
-    ]) == ["Dense_0", "Dense_1"]  # fmt: skip
     logits, value, aux = jax.jit(net.apply)(params, obs)
     assert logits.shape == (N_AGENTS, 5) and bool(jnp.isfinite(value).all())
     np.testing.assert_allclose(aux["entity_attention"].sum(-1), 1.0, atol=1e-5)

@@ -19,8 +19,8 @@
 #           (Ran on 2026-12-24, one H200.)
 #   PART=5: #15's table where it has no row on the current code: formation-20 and soccer-20 with sparsemax at
 #           4096 envs; coverage-30 sparse with the cheaper named variant, a one-layer entity encoder ("-enc1"), in
-#           float32 and bfloat16 beside the default in one process; then the three scenes at 1024 envs (sparse with the default on one GPU, dense,
-#           sparsemax).
+#           float32 and bfloat16 beside the default in one process; then the three scenes at 1024 envs (sparse with
+#           the default on one GPU, dense, sparsemax). (Ran on 2026-12-24, eighteenth session, one H200.)
 #   The campaign (#16) is also its own call: docs/GPU.md, "Ready for the next session".
 # JAX's compilation cache lives in the working tree (.jax-cache, git-ignored): a later call on the same warm
 # machine loads what an earlier one compiled.

@@ -67,9 +67,10 @@ class GNNConfig:
 
     entity_layers: int = 2
     """Layers of the entity encoder: 2, the paper's, or 1, a cheaper variant (label suffix "-enc1"; as matrl's
-    one-layer encoders) that drops the second 128-wide layer over the N x M agent-entity pairs, the largest
-    share of the update's memory traffic at coverage-30 (docs/BENCHMARKS.md). A different network, so parameters
-    of one do not load into the other."""
+    one-layer encoders) that drops the second 128-wide layer over the N x M agent-entity pairs: coverage-30 sparse
+    trains 1.17x faster on an H200, but needs about 1.4x the env steps along the curriculum to coverage-5 on the
+    CPU (docs/BENCHMARKS.md, docs/RESULTS.md). A different network, so parameters of one do not load into the
+    other."""
 
     @property
     def has_adaptive_normaliser(self) -> bool:

@@ -120,7 +120,7 @@ class SwarmGNN(nn.Module):
         normalisers, the policy logits and values are float32). None: float32 throughout.
       entity_layers: layers of the entity encoder f_e: 2, the paper's (every MLP here has two), or 1, a cheaper
         variant (as matrl's one-layer encoders): the ``[N, M, hidden]`` path loses its second 128-wide layer,
-        about a third of coverage-30's forward FLOPs. A different network, not a speed setting.
+        about half of coverage-30's forward FLOPs. A different network, not a speed setting.
     """
 
     attention: str = "sparse"

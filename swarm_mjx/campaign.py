@@ -917,9 +917,7 @@ def report(results: Path, out: Path) -> list[Path]:
         for name, cfg in members:
             folder = results / name
             head = head_start(results, cfg)
-            label = cfg.network.label
-            if cfg.run.init_from is not None:  # a curriculum: its axes count the earlier sizes' training
-                label += " (curriculum, earlier sizes' steps included)" if head else " (curriculum, from 0)"
+            label = _line_label(name, cfg, head)
             offset = head or {"env_steps": 0.0, "episodes": 0.0}
             ev = runs.read_rows(folder / "eval.jsonl") if (folder / "eval.jsonl").is_file() else []
             train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
@@ -936,11 +934,14 @@ def report(results: Path, out: Path) -> list[Path]:
                 _band(axes[4], x, *_stat(train, "reward_per_step"), label)
                 axes[4].set(xlabel="env steps", title="training reward_per_step")
             table.append({**_table_row(name, cfg, folder, ev), "head_start": head})
-        for ax in axes:
-            if ax.lines:
-                ax.legend(fontsize=8)
+        # one legend for the five panels, below them: in each panel it hid the curves once a size had many runs
+        handles, labels = next(((ax.get_legend_handles_labels()) for ax in axes if ax.lines), ([], []))
+        rows = -(-len(labels) // 3)
+        if labels:
+            fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8, frameon=False)
+        fig.set_size_inches(22, 3.6 + 0.2 * rows)
         fig.suptitle(f"{group}: mean and spread (std) over seeds")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.2 * rows / (3.6 + 0.2 * rows), 1, 1))
         path = out / f"{group}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)
@@ -1141,6 +1142,15 @@ def head_start(results: Path, cfg: Config) -> dict[str, float] | None:
         total["episodes"] += float(np.mean(meta["episodes"]))
         cfg = config.read(folder / "config.json")
     return total
+
+
+def _line_label(name: str, cfg: Config, head: dict[str, float] | None) -> str:
+    """A run's line in its size's figure: its name less the size (``sparse-nlr0.1-cur``), so that runs that differ
+    only in a tag or a set value (one network label) stay apart; a curriculum says where its axes start."""
+    label = name[len(_size_of(name)) + 1 :] or cfg.network.label
+    if cfg.run.init_from is not None:  # a curriculum: its axes count the earlier sizes' training
+        label += " (earlier sizes' steps included)" if head else " (its earlier sizes not in results/: from 0)"
+    return label
 
 
 def _band(ax, x, mean, std, label: str) -> None:

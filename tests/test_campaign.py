@@ -82,6 +82,10 @@ def test_manifest_order_names_and_errors(tmp_path):
     (entry,) = campaign.expand({"grid": [{**tagged, "set": {"learner.normaliser_lr_scale": 0.1}}]})
     assert entry.name == "coverage-3-sparse-nlr0.1" and entry.cfg.learner.normaliser_lr_scale == 0.1
     assert campaign._size_of(entry.name) == campaign._size_of("coverage-3-sparse-entity-dense-cur") == "coverage-3"
+    # ... and its figure's line keeps the tag: "sparse" alone named two of coverage-10's curricula alike
+    _, cur = campaign.expand({"grid": [{**tagged, "n_agents": [3, 5], "curriculum": True}]})
+    assert campaign._line_label(entry.name, entry.cfg, None) == "sparse-nlr0.1"
+    assert campaign._line_label(cur.name, cur.cfg, None) == "sparse-nlr0.1-cur"
     with pytest.raises(ValueError, match="a tag is letters"):
         campaign.expand({"grid": [{**tagged, "tag": "a/b"}]})
 

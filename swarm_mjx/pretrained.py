@@ -31,7 +31,8 @@ BY_SCENE = {
 }
 """A scene's name in place of a policy's: the shipped policy of that scene with the best measured result at the
 largest size (docs/RESULTS.md, 64 greedy episodes, one program per scene: coverage-10-sparse-cur-gpu 0.91 at
-coverage-10, where coverage-5-sparse-cur-gpu makes 0.45 without retraining; formation-6-sparsemax-gpu 0.92 at
+coverage-10, where coverage-5-sparse-cur-gpu makes 0.45 without retraining; coverage-10-sparsemax-cur-gpu's 0.94
+there is within one standard error, about 0.04, so the paper's network stays; formation-6-sparsemax-gpu 0.92 at
 formation-6, where formation-4-sparsemax-cpu, 0.98 at formation-4, makes 0.00; soccer wins 0.38 against the
 scripted team; one seed each). Change an entry when a better policy of its scene is shipped."""
 

@@ -914,10 +914,11 @@ def report(results: Path, out: Path) -> list[Path]:
     written, table = [], []
     for group, members in groups.items():
         fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
-        for name, cfg in members:
+        colours = plt.get_cmap("tab10" if len(members) <= 10 else "tab20")
+        for k, (name, cfg) in enumerate(members):
             folder = results / name
             head = head_start(results, cfg)
-            label = _line_label(name, cfg, head)
+            label, colour = _line_label(name, cfg, head), colours(k % colours.N)  # one colour a run in every panel
             offset = head or {"env_steps": 0.0, "episodes": 0.0}
             ev = runs.read_rows(folder / "eval.jsonl") if (folder / "eval.jsonl").is_file() else []
             train = runs.read_metrics(folder) if (folder / "metrics.jsonl").is_file() else []
@@ -927,18 +928,22 @@ def report(results: Path, out: Path) -> list[Path]:
                     axes[:4], itertools.product(("env_steps", "episodes"), (key, "reward_per_step")), strict=True
                 ):
                     x = _stat(ev, x_key)[0] if x_key == "episodes" else np.array([r[x_key] for r in ev], float)
-                    _band(ax, x + offset[x_key], *_stat(ev, y_key), label)
+                    _band(ax, x + offset[x_key], *_stat(ev, y_key), label, colour)
                     ax.set(xlabel=x_key.replace("_", " "), title=f"greedy eval: {y_key}")
             if train:
                 x = np.array([r["env_steps"] for r in train], float) + offset["env_steps"]
-                _band(axes[4], x, *_stat(train, "reward_per_step"), label)
+                _band(axes[4], x, *_stat(train, "reward_per_step"), label, colour)
                 axes[4].set(xlabel="env steps", title="training reward_per_step")
             table.append({**_table_row(name, cfg, folder, ev), "head_start": head})
         # one legend for the five panels, below them: in each panel it hid the curves once a size had many runs
-        handles, labels = next(((ax.get_legend_handles_labels()) for ax in axes if ax.lines), ([], []))
-        rows = -(-len(labels) // 3)
-        if labels:
-            fig.legend(handles, labels, loc="lower center", ncol=min(3, len(labels)), fontsize=8, frameon=False)
+        lines = {}  # every run once, whichever panels it has lines in
+        for ax in axes:
+            for handle, text in zip(*ax.get_legend_handles_labels(), strict=True):
+                lines.setdefault(text, handle)
+        rows = -(-len(lines) // 3)
+        if lines:
+            handles, texts = list(lines.values()), list(lines)
+            fig.legend(handles, texts, loc="lower center", ncol=min(3, len(texts)), fontsize=8, frameon=False)
         fig.set_size_inches(22, 3.6 + 0.2 * rows)
         fig.suptitle(f"{group}: mean and spread (std) over seeds")
         fig.tight_layout(rect=(0, 0.2 * rows / (3.6 + 0.2 * rows), 1, 1))
@@ -1153,9 +1158,9 @@ def _line_label(name: str, cfg: Config, head: dict[str, float] | None) -> str:
     return label
 
 
-def _band(ax, x, mean, std, label: str) -> None:
-    ax.plot(x, mean, label=label)
-    ax.fill_between(x, mean - std, mean + std, alpha=0.25)
+def _band(ax, x, mean, std, label: str, colour) -> None:
+    ax.plot(x, mean, label=label, color=colour)
+    ax.fill_between(x, mean - std, mean + std, alpha=0.25, color=colour)
 
 
 SUCCESS_LEVELS = (0.5, 0.8)

@@ -879,11 +879,19 @@ def _stat(rows: list[dict], key: str) -> tuple[np.ndarray, np.ndarray]:
         return np.nanmean(y, 1), np.nanstd(y, 1)
 
 
+OUTCOMES = ("success_rate", "draw")
+"""The outcome rate a figure and the table show, the first of these an evaluation has: coverage's and formation's
+success; soccer's draw rate (its periodic evaluation is greedy self-play, so ``goal_red`` and ``goal_blue`` are the
+same policy's and ``1 - draw`` is the share of games someone scored in)."""
+
+
 def _outcome(rows: list[dict]) -> str:
-    """The evaluation's first outcome rate: ``success_rate``, or soccer's ``goal_red``."""
+    """The evaluation's outcome rate (``OUTCOMES``); else its first key that is not a count or reward."""
+    for key in OUTCOMES:
+        if key in rows[0]:
+            return key
     skip = {"update", "env_steps", "episodes", "reward_per_step", "episode_length"}
-    keys = [k for k in rows[0] if k not in skip]
-    return "success_rate" if "success_rate" in keys else keys[0]
+    return next(k for k in rows[0] if k not in skip)
 
 
 def _loadable(folder: Path) -> bool:

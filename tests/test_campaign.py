@@ -624,8 +624,9 @@ def test_the_table_gives_env_steps_to_50_and_80_percent_success():
     assert got == [None, 0.0, 2 * 2.0, 3 * 2.0, 4 * 2.0, None]
     row["seconds_to"] = {"0.5": 4.0, "0.8": None}
     assert campaign._markdown([row]).endswith("| 100 / not reached | 4 / – |\n")
-    soccer = [{"env_steps": 0, "draw": [1.0], "reward_per_step": [0.0]}]
-    assert "steps_to" not in campaign._table_row("soccer-4-sparse", cfg, Path("nowhere"), soccer)
+    soccer = [{"env_steps": 0, "draw": [1.0], "goal_blue": [0.0], "goal_red": [0.0], "reward_per_step": [0.0]}]
+    row = campaign._table_row("soccer-4-sparse", cfg, Path("nowhere"), soccer)
+    assert "steps_to" not in row and row["outcome"] == "draw"  # by name, as the docs say, not by the keys' order
 
 
 def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_index(tmp_path, monkeypatch):

@@ -110,6 +110,8 @@ def test_a_curriculum_takes_steps_per_size_and_the_grid_continues_the_ladder():
     assert grid["coverage-30-sparse-cur"].source == "coverage-20-sparse-cur"  # a rung at 20 since 2026-12-24
     assert grid["coverage-20-sparse-cur"].source == "coverage-10-sparse-cur"
     assert grid["coverage-30-sparse-cur"].cfg.learner.total_steps == 20_000_000
+    order = list(grid)  # at one size the manifest's order: the curricula, likelier to learn, before from scratch
+    assert order.index("coverage-30-dense-cur") < order.index("coverage-30-sparse") < order.index("coverage-30-dense")
     shared = set(grid) & set(ladder)
     assert {"coverage-3-sparse", "coverage-5-dense-cur", "coverage-10-sparsemax-cur"} <= shared
     assert all(grid[n].cfg == ladder[n].cfg and grid[n].source == ladder[n].source for n in shared)

@@ -905,6 +905,10 @@ def _runs(results: Path) -> list[tuple[str, Config]]:
     return [(p.name, config.read(p / "config.json")) for p in folders]
 
 
+PANEL_H = 3.6
+"""Inches of a report figure's panels; its legend, below them, adds its own rows."""
+
+
 def report(results: Path, out: Path) -> list[Path]:
     """Every campaign figure and the final table from ``results/`` into ``out``: per scene and size, the
     periodic greedy evaluation (outcome rate and reward per step, against env steps and against training
@@ -921,7 +925,7 @@ def report(results: Path, out: Path) -> list[Path]:
         groups.setdefault(_size_of(name), []).append((name, cfg))
     written, table = [], []
     for group, members in groups.items():
-        fig, axes = plt.subplots(1, 5, figsize=(22, 3.6))
+        fig, axes = plt.subplots(1, 5, figsize=(22, PANEL_H))
         colours = plt.get_cmap("tab10" if len(members) <= 10 else "tab20")
         for k, (name, cfg) in enumerate(members):
             folder = results / name
@@ -948,13 +952,12 @@ def report(results: Path, out: Path) -> list[Path]:
         for ax in axes:
             for handle, text in zip(*ax.get_legend_handles_labels(), strict=True):
                 lines.setdefault(text, handle)
-        rows = -(-len(lines) // 3)
         if lines:
-            handles, texts = list(lines.values()), list(lines)
-            fig.legend(handles, texts, loc="lower center", ncol=min(3, len(texts)), fontsize=8, frameon=False)
-        fig.set_size_inches(22, 3.6 + 0.2 * rows)
+            fig.legend(list(lines.values()), list(lines), loc="lower center", ncol=3, fontsize=8, frameon=False)
+        legend_h = 0.2 * -(-len(lines) // 3)  # inches: a row of the legend per three runs
+        fig.set_size_inches(22, PANEL_H + legend_h)
         fig.suptitle(f"{group}: mean and spread (std) over seeds")
-        fig.tight_layout(rect=(0, 0.2 * rows / (3.6 + 0.2 * rows), 1, 1))
+        fig.tight_layout(rect=(0, legend_h / (PANEL_H + legend_h), 1, 1))
         path = out / f"{group}.png"
         fig.savefig(path, dpi=100)
         plt.close(fig)

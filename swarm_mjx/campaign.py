@@ -119,6 +119,7 @@ def _entry(spec: dict[str, Any]) -> Entry:
         "run.num_seeds": spec.get("seeds", 1),
         "run.seed": spec.get("seed", 0),
         "run.video": False,
+        "run.exact_checkpoint": False,  # a call returns the portable checkpoints only
         **({"network.attention": spec["attention"]} if "attention" in spec else {}),
         **spec.get("set", {}),
     }

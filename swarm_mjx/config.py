@@ -66,6 +66,11 @@ class RunConfig:
     every agent, which films agents running into a wall; the sampled policy shows what has been learned."""
     updates_per_call: int | None = None
     """Updates per jitted call (logging and checkpoints happen between calls); default: about 1/20 of the run."""
+    exact_checkpoint: bool = True
+    """Save the exact orbax checkpoint (environment state included, for a bitwise-exact ``--resume``) after each
+    call, beside the portable one, which is always saved. Off: the portable checkpoint alone, which a resume
+    continues with fresh episodes. A campaign turns it off: its calls return only the portable checkpoints, and
+    the exact one (about 100 MiB for 3 seeds of 2,048 coverage-10 envs) would be written every call for nothing."""
     devices: int | None = None
     """Devices to shard the environments over (data parallel; PPO); default: all local devices."""
     eval_interval: int = 320

@@ -44,6 +44,7 @@ RESUMABLE = (
     "run.video_policy",
     "run.eval_episodes",
     "run.updates_per_call",
+    "run.exact_checkpoint",
     "run.devices",
     "run.eval_interval",
     "run.eval_interval_episodes",
@@ -277,7 +278,7 @@ def run(
             flush=True,
         )
     state = _shard(cfg, learner, state)
-    ckpt = runs.Checkpoints(run_dir)
+    ckpt = runs.Checkpoints(run_dir) if cfg.run.exact_checkpoint else None
     state, done, signum = train_loop(
         run_dir, cfg, env, learner, state, ckpt, done, progress, deadline, compile0, programs
     )
@@ -294,9 +295,16 @@ def run(
 
 def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
     """(state, updates done, the line that says so) from the exact checkpoint where the folder holds one the
-    learner can resume exactly from, else from ``portable.npz`` with fresh (staggered) episodes."""
+    learner can resume exactly from and ``run.exact_checkpoint`` is on, else from ``portable.npz`` with fresh
+    (staggered) episodes. The exact one is passed over where the portable one is newer: the run went on with
+    ``run.exact_checkpoint`` off, and its exact checkpoints are of an earlier update."""
     unsaved = [name for name, v in learner.checkpointable(state)._asdict().items() if v is None]
-    if runs.Checkpoints.has_any(run_dir) and not unsaved:
+    exact = cfg.run.exact_checkpoint and runs.Checkpoints.has_any(run_dir) and not unsaved
+    if exact and (run_dir / runs.PORTABLE).is_file():
+        with runs.Checkpoints(run_dir) as ckpt:
+            newest = ckpt.latest()
+        exact = newest is None or newest >= int(runs.portable_meta(run_dir / runs.PORTABLE).get("update", 0))
+    if exact:
         with runs.Checkpoints(run_dir) as ckpt:
             state, done = ckpt.restore_newest(learner.checkpointable(state))
         how = f"resumed {run_dir} at update {done}"
@@ -377,8 +385,8 @@ class _Progress:
 
 class _PeriodicEval:
     """Greedy evaluation of every seed each ``run.eval_interval`` training episodes (mean over seeds), one
-    ``eval.jsonl`` row with both counters; the same evaluation episodes each time, so curves compare like
-    with like."""
+    ``eval.jsonl`` row with both counters and its seconds (``eval_time``); the same evaluation episodes each
+    time, so curves compare like with like."""
 
     def __init__(self, run_dir: Path, cfg: Config, env, network, progress: _Progress, scores=None):
         self.path, self.every = run_dir / "eval.jsonl", cfg.run.eval_interval
@@ -395,8 +403,10 @@ class _PeriodicEval:
     def __call__(self, state, done: int, steps_per_update: int, episodes: np.ndarray) -> None:
         if not self.every or float(np.mean(episodes)) < self.next:
             return
+        started = time.perf_counter()
         scores = jax.device_get(self.scores(state.params, self.keys))
         row = {"update": done, "env_steps": done * steps_per_update, "episodes": episodes, **scores}
+        row["eval_time"] = time.perf_counter() - started
         runs.append_row(self.path, row)
         self.next = self._after(float(np.mean(episodes)))
 
@@ -430,9 +440,10 @@ def train_loop(
     """Jitted calls of ``updates_per_call`` updates (the last one shortened to end at the total), a metrics
     row per update, both checkpoints, the periodic evaluation and a progress line per call, a clean stop on
     SIGINT/SIGTERM or before a call (timed as the last one) would end past ``deadline``; then the learning
-    curve. Closes ``ckpt``. Returns (state, updates done, the stopping signal or None). ``compile0``: the
-    ``compile_seconds()`` the rows' ``compile_time`` counts from (default: now); ``programs``: the update and
-    periodic evaluation compiled ahead (``prepare``; their seconds are the rows' ``compile_ahead_time``)."""
+    curve. Closes ``ckpt`` (None: no exact checkpoints). Returns (state, updates done, the stopping signal or
+    None). ``compile0``: the ``compile_seconds()`` the rows' ``compile_time`` counts from (default: now);
+    ``programs``: the update and periodic evaluation compiled ahead (``prepare``; their seconds are the rows'
+    ``compile_ahead_time``)."""
     compile0 = compile_seconds() if compile0 is None else compile0
     per_call, total, spu = updates_per_call(cfg, learner), learner.num_updates, learner.steps_per_update
     progress = progress or _Progress([], [], cfg.run.num_seeds)
@@ -463,13 +474,15 @@ def train_loop(
                 row["episodes_total"] = progress.episodes
                 log.write(row)
             done += k
-            ckpt.save(done, learner.checkpointable(state))
+            if ckpt is not None:
+                ckpt.save(done, learner.checkpointable(state))
             meta = {"update": done, "env_steps": done * spu, "episodes": progress.episodes}
             runs.save_portable(run_dir / runs.PORTABLE, learner.portable(state), meta)
             periodic(state, done, spu, progress.episodes)
             _progress(done, total, spu, rows[-1], t_chunk0, steps0, cfg.run.num_seeds)
             last = time.monotonic() - started
-    ckpt.close()
+    if ckpt is not None:
+        ckpt.close()
     log.close()
     rows = runs.read_metrics(run_dir)
     if rows:

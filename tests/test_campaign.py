@@ -65,6 +65,7 @@ def test_manifest_order_names_and_errors(tmp_path):
     entries = campaign.expand(MANIFEST)
     assert [e.name for e in entries] == [SHORT, LONG]
     assert entries[1].cfg.run.num_seeds == 1 and not entries[1].cfg.run.video
+    assert not entries[1].cfg.run.exact_checkpoint  # a call returns the portable checkpoints only
     with pytest.raises(ValueError, match="no config field 'learner.num_env'"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "set": {"learner.num_env": 4}}]})
     names = {

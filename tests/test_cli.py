@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -250,6 +251,36 @@ def test_resume_from_the_portable_checkpoint_alone(smoke_run, tmp_path):
     assert meta["update"] == step + 1 and meta["env_steps"] == total and int(after.update[0]) == step + 1
     assert _adam_count(after) == _adam_count(saved) + cfg.learner.update_epochs * cfg.learner.num_minibatches
     assert [r["update"] for r in runs.read_metrics(fresh)] == [step + 1]
+
+
+def test_a_run_without_exact_checkpoints_saves_the_portable_one_and_a_resume_takes_the_newer(smoke_run, tmp_path):
+    """``--no-exact-checkpoint`` (what a campaign's runs train with) saves the portable checkpoint alone; a later
+    resume with exact checkpoints on passes over the folder's older exact one instead of rolling the run back."""
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run[0], run)
+    with runs.Checkpoints(run) as ckpt:
+        step = ckpt.latest()
+    proc = _run(
+        "train/ppo_mjx.py", "--resume", str(run), "--total-steps", str(32 * (step + 1)), "--no-video",
+        "--no-exact-checkpoint",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"at update {step} from its portable checkpoint" in proc.stdout  # not from the exact one, though here
+    with runs.Checkpoints(run) as ckpt:
+        assert ckpt.latest() == step  # nothing new saved exactly
+    assert runs.portable_meta(run / runs.PORTABLE)["update"] == step + 1
+    rows = runs.read_rows(run / "eval.jsonl")
+    assert rows and all(r["eval_time"] > 0 for r in rows)
+
+    cfg = config.read(run / "config.json")
+    assert not cfg.run.exact_checkpoint
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, exact_checkpoint=True))
+    _, learner = restore.build(cfg)
+    init = driver.init_seeds(learner.init)
+    state = init(jax.random.split(jax.random.PRNGKey(0), cfg.run.num_seeds))
+    state, done, said = driver._restore(run, cfg, learner, init, state)
+    assert done == step + 1 and "from its portable checkpoint" in said
+    assert int(np.asarray(state.update).ravel()[0]) == step + 1
 
 
 def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_path):

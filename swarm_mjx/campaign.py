@@ -568,6 +568,16 @@ def _blocked(entry: Entry, results: Path, scratch: Path, touched: dict, by_name:
     return None, entry._replace(cfg=_set(entry.cfg, "run.init_from", source))
 
 
+AHEAD_THREAD = "prepare "
+"""The name of a compile-ahead thread (``_Ahead``) begins so, and the run's name ends it."""
+
+
+def compiling_ahead() -> list[threading.Thread]:
+    """The compile-ahead threads still compiling: a call whose budget ended before the next run's programs
+    were ready leaves one (a daemon thread)."""
+    return [t for t in threading.enumerate() if t.name.startswith(AHEAD_THREAD) and t.is_alive()]
+
+
 class _Ahead:
     """The next run's programs compiled in a background thread (``driver.prepare``) while a run trains: on a
     GPU the foreground run keeps the device busy and compiling is host work, so a call of several runs stops
@@ -575,7 +585,7 @@ class _Ahead:
 
     def __init__(self, name: str, cfg: Config):
         self.name, self.programs, self.error = name, None, None
-        self.thread = threading.Thread(target=self._work, args=(cfg,), name=f"prepare {name}", daemon=True)
+        self.thread = threading.Thread(target=self._work, args=(cfg,), name=f"{AHEAD_THREAD}{name}", daemon=True)
         self.thread.start()
 
     def _work(self, cfg: Config) -> None:

@@ -7,6 +7,7 @@ import importlib.util
 import json
 import shutil
 import subprocess
+import sys
 import tarfile
 from pathlib import Path
 from typing import NamedTuple
@@ -14,6 +15,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 import pytest
+from conftest import subprocess_env
 
 from swarm_mjx import campaign, restore, runs
 
@@ -44,6 +46,30 @@ def _cli():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module.main
+
+
+def test_the_cli_exits_with_its_status_past_a_thread_still_compiling_ahead():
+    """A call whose budget ends while the next run compiles ahead exits at once with its status (the interpreter's
+    teardown under XLA's compiling thread aborted an H200 call, status 134, after its bundles were written)."""
+    script = "\n".join(
+        [
+            "import importlib.util, threading, time",
+            f"spec = importlib.util.spec_from_file_location('cli', {str(ROOT / 'train' / 'campaign.py')!r})",
+            "cli = importlib.util.module_from_spec(spec)",
+            "spec.loader.exec_module(cli)",
+            "name = cli.campaign.AHEAD_THREAD + 'coverage-3-sparse'",
+            "threading.Thread(target=time.sleep, args=(600,), name=name, daemon=True).start()",
+            "assert [t.name for t in cli.campaign.compiling_ahead()] == [name]",
+            "print('bundled', end='')",  # unflushed: finish flushes it
+            "cli.finish(3)",
+        ]
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=subprocess_env()
+    )
+    assert proc.returncode == 3, proc.stderr[-2000:]
+    assert proc.stdout.endswith("bundled")
+    assert campaign.compiling_ahead() == []  # none here
 
 
 def _check_bundles(folder: Path) -> list[Path]:

@@ -33,6 +33,7 @@ See swarm_mjx/campaign.py."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -154,5 +155,17 @@ def main(argv=None) -> int:
     return 0
 
 
+def finish(code: int) -> None:
+    """Exit with ``code``; at once (``os._exit``, output flushed) where a compile-ahead thread is still compiling:
+    tearing the interpreter down under XLA's compiling thread aborts the process (``terminate called after
+    throwing``, SIGABRT, status 134; an H200 call of 2026-12-24, after its bundles were written), which would
+    read as a failed call."""
+    if campaign.compiling_ahead():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    finish(main())

@@ -578,6 +578,16 @@ def compiling_ahead() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if t.name.startswith(AHEAD_THREAD) and t.is_alive()]
 
 
+def _prepare_now(name: str, cfg: Config) -> driver.Programs | None:
+    """``driver.prepare(cfg)`` in this thread (its programs compile side by side); None, said, where it fails:
+    the run then compiles as it starts, and raises what it raises there."""
+    try:
+        return driver.prepare(cfg)
+    except Exception as err:  # noqa: BLE001 -- reported; the run's own start says the rest
+        print(f"{name}: compiling before the run failed ({type(err).__name__}: {err}); it compiles as it starts")
+        return None
+
+
 class _Ahead:
     """The next run's programs compiled in a background thread (``driver.prepare``) while a run trains: on a
     GPU the foreground run keeps the device busy and compiling is host work, so a call of several runs stops
@@ -616,8 +626,10 @@ def train(
 ) -> list[Path]:
     """Train the unfinished runs in order for ``budget`` seconds of wall clock; the bundle files written
     (none: nothing was left to do). ``compile_ahead``: while a run trains, compile the next one's programs in
-    a background thread (``_Ahead``); the runs train the same either way. A run that raises is reported, its
-    error kept in the call's record (``results/calls.jsonl``), and the call goes on: what it saved is bundled.
+    a background thread (``_Ahead``), and compile the call's first run's programs side by side before it
+    starts (``driver.prepare``; off: each program as the run first calls it); the runs train the same either
+    way. A run that raises is reported, its error kept in the call's record (``results/calls.jsonl``), and the
+    call goes on: what it saved is bundled.
     After each run ends, the runs ended so far are bundled too (``bundle-<time>-sofar<k>[-<i>of<n>].tar``, the
     call's record marked ``interim``): a device machine kills a command at its limit with no signal first, and
     then these are what comes back. The final bundles replace them (each interim set is deleted once the next
@@ -664,7 +676,10 @@ def train(
             run_dir = resume or scratch / entry.name
             cfg = dataclasses.replace(entry.cfg, run=_out(entry, run_dir))
             programs = ahead.take() if ahead is not None and ahead.name == entry.name else None
+            from_ahead = programs is not None
             ahead = None
+            if compile_ahead and programs is None:  # the call's first run: its programs side by side, now
+                programs = _prepare_now(entry.name, cfg)
             if compile_ahead:
                 now = {**touched, entry.name: {"finished": True}}
                 upcoming = _next_run(entries[i + 1 :], results, scratch, now, by_name)
@@ -680,7 +695,9 @@ def train(
             else:
                 touched[entry.name] = {"finished": outcome.finished, **(progress(run_dir) or {})}
                 if programs is not None:
-                    touched[entry.name]["compiled_ahead_s"] = round(programs.compile_s, 1)
+                    touched[entry.name]["compiled_ahead_s" if from_ahead else "prepared_s"] = round(
+                        programs.compile_s, 1
+                    )
                 estimate = max(estimate, _size(run_dir))
                 if outcome.signal is not None:
                     break

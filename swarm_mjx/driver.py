@@ -26,6 +26,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -139,7 +140,8 @@ class Programs(NamedTuple):
     periodic: Callable | None
     """The periodic evaluation's scores (``evaluate.make_periodic``), None where it is off."""
     compile_s: float
-    """Seconds ``prepare`` spent tracing, lowering and compiling them."""
+    """Seconds of wall clock ``prepare`` spent tracing, lowering and compiling them (its programs compile side by
+    side, so this is less than the sum of their compile times)."""
 
 
 def program_key(cfg: Config) -> Config:
@@ -153,29 +155,41 @@ def update_program(learner: Learner, k: int):
     return jax.jit(jax.vmap(learner.make_update(k)))
 
 
-def prepare(cfg: Config) -> Programs:
+def prepare(cfg: Config, side_by_side: bool = True) -> Programs:
     """Build a run's env and learner and compile its programs for the shapes of a fresh run on one device: the
     init, the update chunk, the periodic and the final evaluation (the film, off in a campaign, is left out).
+    ``side_by_side``: each program is traced, lowered and compiled in a thread of its own, so the backend's
+    compiles (C++, outside the GIL) overlap: on an H200 the update and the two evaluations took 67, 60 and
+    about 25 s one after the other (formation-10 sparse, 2026-12-24). The programs are the same either way.
     Safe to call in a background thread while another run trains (what ``campaign.train`` does): compiling is
     host work, and on a GPU the run in the foreground keeps the device busy meanwhile."""
-    start = compile_seconds()
+    started = time.perf_counter()
     cfg.validate()
     env, learner = restore.build(cfg)
     init = init_seeds(learner.init)
     seeds = cfg.run.num_seeds
     keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), seeds))
     state = jax.eval_shape(init, keys)
-    init.lower(keys).compile()
     k = updates_per_call(cfg, learner)
     update = update_program(learner, k)
-    update.lower(state).compile()
     periodic = None
     if cfg.run.eval_interval:
         periodic = evaluate.make_periodic(env, learner.network, cfg.run.eval_interval_episodes)
-        periodic.lower(state.params, keys).compile()
     one = jax.tree.map(lambda s: jax.ShapeDtypeStruct(s.shape[1:], s.dtype, weak_type=s.weak_type), state.params)
-    evaluate.compile_evaluate(env, learner.network, one, cfg.run.eval_episodes)
-    return Programs(program_key(cfg), env, learner, init, {k: update}, periodic, compile_seconds() - start)
+    jobs = [  # the longest first
+        lambda: update.lower(state).compile(),
+        *([lambda: periodic.lower(state.params, keys).compile()] if periodic is not None else []),
+        lambda: evaluate.compile_evaluate(env, learner.network, one, cfg.run.eval_episodes),
+        lambda: init.lower(keys).compile(),
+    ]
+    if side_by_side:
+        with ThreadPoolExecutor(len(jobs), thread_name_prefix="compile") as pool:
+            for done in [pool.submit(job) for job in jobs]:
+                done.result()  # raises what the job raised
+    else:
+        for job in jobs:
+            job()
+    return Programs(program_key(cfg), env, learner, init, {k: update}, periodic, time.perf_counter() - started)
 
 
 def _rows(
@@ -192,8 +206,9 @@ def _rows(
     ``wall_time``'s steps less it are what the loop spends outside training (checkpoints, evaluation, logs);
     ``compile_time``: the seconds this run has spent compiling so far in this process (``compile_s``: its
     training, evaluation and set-up programs; a resumed run counts from its resumption);
-    ``compile_ahead_time``: the seconds its programs were compiled ahead, in the background while another
-    run trained (``ahead_s``; 0 where they were not)."""
+    ``compile_ahead_time``: the seconds ``prepare`` compiled its programs before the run started (``ahead_s``;
+    in a campaign in the background while another run trained, or for a call's first run in the foreground,
+    side by side; 0 where they were not)."""
     m = jax.device_get(metrics)
     k = next(iter(m.values())).shape[1]
     rows = []

@@ -237,15 +237,15 @@ def test_curriculum_starts_each_size_from_the_one_before(tmp_path, capsys):
     with pytest.raises(ValueError, match="a curriculum needs a list of two or more n_agents"):
         campaign.expand({"grid": [{"scene": "coverage", "n_agents": 3, "curriculum": True}]})
 
-    # The second size's programs were compiled while the first trained (compile_ahead's default): it compiled
-    # almost nothing itself.
+    # The second size's programs were compiled while the first trained (compile_ahead's default), the first's
+    # side by side before it started: each compiled almost nothing itself.
     (call,) = runs.read_rows(results / campaign.CALLS)
     assert call["compile_ahead"] and "compiled_ahead_s" not in call["runs"][first.name]
+    assert call["runs"][first.name]["prepared_s"] > 0 and "prepared_s" not in call["runs"][second.name]
     assert call["runs"][second.name]["compiled_ahead_s"] > 0
     rows = {e.name: runs.read_metrics(results / e.name) for e in (first, second)}
-    assert rows[first.name][0]["compile_ahead_time"] == 0 < rows[second.name][0]["compile_ahead_time"]
-    compiled = rows[second.name][-1]["compile_time"]
-    assert compiled < 0.25 * rows[first.name][-1]["compile_time"], compiled  # init, update, evaluation ready
+    assert rows[first.name][0]["compile_ahead_time"] > 0 and rows[second.name][0]["compile_ahead_time"] > 0
+    compiled = max(rows[e.name][-1]["compile_time"] for e in (first, second))  # init, update, evaluations ready
     # Trained again compiling as it starts (from its source's parameters in results/ now), it trains the same.
     again = tmp_path / "again"
     shutil.copytree(results / first.name, again / first.name)

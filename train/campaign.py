@@ -24,10 +24,11 @@ call, the committed checkpoints the next --budget call of --manifest does not ne
 --carry-limit-mib MiB of them, in the order the call takes the runs); --device-untrim or the next --unpack
 tracks them again (commit nothing in between). --carry prints the same checkpoints as a carry list (at most 7
 paths), for checkpoints that are not committed. A run whose checkpoint did not travel is skipped, not restarted.
-While a run trains, the call compiles the next run's programs in a background thread (--no-compile-ahead: each
-as it starts); the runs train the same either way, and compile_time vs compile_ahead_time in their metrics say
-what it spared. --rerun moves runs' folders to results/archive/ so that the next call trains them from scratch:
-for a finished curriculum source whose params.npz no machine has (before 2026-12-22 they were not committed).
+While a run trains, the call compiles the next run's programs in a background thread, and its first run's
+programs side by side before it starts (--no-compile-ahead: each as the run first calls it); the runs train the
+same either way, and compile_time vs compile_ahead_time in their metrics say what it spared. --rerun moves runs'
+folders to results/archive/ so that the next call trains them from scratch: for a finished curriculum source whose
+params.npz no machine has (before 2026-12-22 they were not committed).
 See swarm_mjx/campaign.py."""
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ def main(argv=None) -> int:
         "--no-compile-ahead",
         dest="compile_ahead",
         action="store_false",
-        help="with --budget: compile each run as it starts (default: the next run's programs compile in a "
-        "background thread while a run trains)",
+        help="with --budget: compile each program as a run first calls it (default: the next run's programs "
+        "compile in a background thread while a run trains, the first run's side by side before it starts)",
     )
     p.add_argument("--report-out", type=Path, default=Path("docs/results/campaign"))
     p.add_argument(

@@ -144,6 +144,21 @@ def test_a_curriculum_takes_steps_per_size_and_the_grid_continues_the_ladder():
     assert all(grid[n].cfg == ladder[n].cfg and grid[n].source == ladder[n].source for n in shared)
 
 
+def test_the_ladder_lists_runs_with_the_same_programs_back_to_back():
+    """A size's run from scratch and its curriculum run differ only in their first parameters, so their programs
+    are the same; listed one after the other, the second compiles ahead from the persistent cache while the first
+    trains (coverage-10-sparse-cur after coverage-10-sparse on an H200: 31.9 s, where the other coverage-10
+    curricula took 57-92 s; a ladder run trains for about 30 s)."""
+    from swarm_mjx import driver
+
+    order = campaign.load_manifest(ROOT / "train" / "campaign-ladder.json")
+    names = [e.name for e in order]
+    for first in ("formation-10-sparsemax", "soccer-10-sparse", "soccer-10-dense"):
+        i = names.index(first)
+        assert names[i + 1] == f"{first}-cur", names[i : i + 2]
+        assert driver.program_key(order[i].cfg) == driver.program_key(order[i + 1].cfg)
+
+
 def test_campaign_bundles_unpacks_continues_and_reports(tmp_path):
     main = _cli()
     manifest, results = tmp_path / "m.json", tmp_path / "results"

@@ -584,7 +584,10 @@ def _prepare_now(name: str, cfg: Config) -> driver.Programs | None:
     try:
         return driver.prepare(cfg)
     except Exception as err:  # noqa: BLE001 -- reported; the run's own start says the rest
-        print(f"{name}: compiling before the run failed ({type(err).__name__}: {err}); it compiles as it starts")
+        print(
+            f"{name}: compiling before the run failed ({type(err).__name__}: {err}); it compiles as it starts",
+            flush=True,
+        )
         return None
 
 

@@ -578,19 +578,6 @@ def compiling_ahead() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if t.name.startswith(AHEAD_THREAD) and t.is_alive()]
 
 
-def _prepare_now(name: str, cfg: Config) -> driver.Programs | None:
-    """``driver.prepare(cfg)`` in this thread (its programs compile side by side); None, said, where it fails:
-    the run then compiles as it starts, and raises what it raises there."""
-    try:
-        return driver.prepare(cfg)
-    except Exception as err:  # noqa: BLE001 -- reported; the run's own start says the rest
-        print(
-            f"{name}: compiling before the run failed ({type(err).__name__}: {err}); it compiles as it starts",
-            flush=True,
-        )
-        return None
-
-
 class _Ahead:
     """The next run's programs compiled in a background thread (``driver.prepare``) while a run trains: on a
     GPU the foreground run keeps the device busy and compiling is host work, so a call of several runs stops
@@ -681,9 +668,9 @@ def train(
             programs = ahead.take() if ahead is not None and ahead.name == entry.name else None
             from_ahead = programs is not None
             ahead = None
-            if compile_ahead and programs is None:  # the call's first run: its programs side by side, now
-                programs = _prepare_now(entry.name, cfg)
             if compile_ahead:
+                if programs is None:  # the call's first run: its programs side by side, waited for now
+                    programs = _Ahead(entry.name, cfg).take()
                 now = {**touched, entry.name: {"finished": True}}
                 upcoming = _next_run(entries[i + 1 :], results, scratch, now, by_name)
                 if upcoming is not None:

@@ -312,19 +312,30 @@ def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
     """(state, updates done, the line that says so) from the exact checkpoint where the folder holds one the
     learner can resume exactly from and ``run.exact_checkpoint`` is on, else from ``portable.npz`` with fresh
     (staggered) episodes. The exact one is passed over where the portable one is newer: the run went on with
-    ``run.exact_checkpoint`` off, and its exact checkpoints are of an earlier update."""
+    ``run.exact_checkpoint`` off, and its exact checkpoints are of an earlier update; so is an older exact one
+    restored where the newest was unreadable."""
     unsaved = [name for name, v in learner.checkpointable(state)._asdict().items() if v is None]
-    exact = cfg.run.exact_checkpoint and runs.Checkpoints.has_any(run_dir) and not unsaved
-    if exact and (run_dir / runs.PORTABLE).is_file():
+    portable = run_dir / runs.PORTABLE
+    portable_at = int(runs.portable_meta(portable).get("update", 0)) if portable.is_file() else None
+    exact = None
+    if cfg.run.exact_checkpoint and runs.Checkpoints.has_any(run_dir) and not unsaved:
         with runs.Checkpoints(run_dir) as ckpt:
             newest = ckpt.latest()
-        exact = newest is None or newest >= int(runs.portable_meta(run_dir / runs.PORTABLE).get("update", 0))
-    if exact:
-        with runs.Checkpoints(run_dir) as ckpt:
-            state, done = ckpt.restore_newest(learner.checkpointable(state))
+            if portable_at is None or (newest is not None and newest >= portable_at):
+                exact = ckpt.restore_newest(learner.checkpointable(state))
+        # The newest exact one may have been unreadable and an older one restored: the portable one is newer then.
+        if exact is not None and portable_at is not None and exact[1] < portable_at:
+            print(
+                f"the newest readable exact checkpoint, {exact[1]}, is older than {runs.PORTABLE} (update "
+                f"{portable_at}): resuming from {runs.PORTABLE}",
+                flush=True,
+            )
+            exact = None
+    if exact is not None:
+        state, done = exact
         how = f"resumed {run_dir} at update {done}"
-    elif (run_dir / runs.PORTABLE).is_file():
-        saved, meta = runs.load_portable(run_dir / runs.PORTABLE, learner.portable(state))
+    elif portable_at is not None:
+        saved, meta = runs.load_portable(portable, learner.portable(state))
         done = int(meta["update"])
         # Keys of this update, not of the start: the fresh episodes are not the run's first ones again.
         fresh = init(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.run.seed), done), cfg.run.num_seeds))
@@ -334,10 +345,15 @@ def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
             f"resumed {run_dir} at update {done} from its portable checkpoint (parameters, optimiser state, key, "
             f"counters); fresh: {', '.join(restarted)} (new episodes, staggered)"
         )
-    else:
+    elif unsaved:
         raise ValueError(
             f"{cfg.algo} checkpoints leave out the {', '.join(unsaved)} and {run_dir} holds no {runs.PORTABLE}: "
             "a resumed run would not continue the same run; start a new one"
+        )
+    else:  # _run_dir has seen a checkpoint: exact ones, not read
+        raise ValueError(
+            f"{run_dir} holds no {runs.PORTABLE}, and its exact checkpoints are not read with "
+            "--no-exact-checkpoint: resume without --no-exact-checkpoint"
         )
     if done > learner.num_updates:
         raise ValueError(

@@ -283,6 +283,30 @@ def test_a_run_without_exact_checkpoints_saves_the_portable_one_and_a_resume_tak
     assert int(np.asarray(state.update).ravel()[0]) == step + 1
 
 
+def test_a_resume_passes_over_an_older_exact_checkpoint_where_the_newest_is_damaged(smoke_run, tmp_path, capsys):
+    """The newest exact checkpoint unreadable, the one before it readable, ``portable.npz`` of the newest update: the
+    resume takes the portable one (fresh episodes) rather than rolling the run back an update."""
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run[0], run)
+    with runs.Checkpoints(run) as ckpt:
+        older, newest = ckpt.steps()[-2:]
+    assert runs.portable_meta(run / runs.PORTABLE)["update"] == newest
+    for path in (run / "checkpoints" / str(newest)).rglob("*"):
+        if path.is_file():
+            path.write_bytes(b"garbage")
+    cfg = config.read(run / "config.json")
+    assert cfg.run.exact_checkpoint
+    _, learner = restore.build(cfg)
+    init = driver.init_seeds(learner.init)
+    state = init(jax.random.split(jax.random.PRNGKey(0), cfg.run.num_seeds))
+    state, done, said = driver._restore(run, cfg, learner, init, state)
+    assert done == newest and "from its portable checkpoint" in said
+    assert int(np.asarray(state.update).ravel()[0]) == newest
+    out = capsys.readouterr().out
+    assert f"checkpoint {newest} is unreadable" in out
+    assert f"the newest readable exact checkpoint, {older}, is older than {runs.PORTABLE}" in out
+
+
 def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_path):
     source, _ = smoke_run  # soccer 2 v 2
     saved = config.read(source / "config.json")

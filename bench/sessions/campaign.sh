@@ -15,7 +15,18 @@ BUDGET=${BUDGET:-530}
 MANIFEST=${MANIFEST:-train/campaign-ladder.json}
 OUT=${OUT:?OUT must name the folder the call returns}
 export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax-cache}
-mkdir -p .bundles "$OUT"
+mkdir -p .bundles "$OUT" "$JAX_COMPILATION_CACHE_DIR"
+# Compiled programs across calls: a call is compile-bound (a ladder run compiles for 130-160 s and trains for
+# 30-60 s), and each session's machine starts with an empty cache. So the programs (and XLA's autotuning
+# results) this call compiles come back as $OUT/jax-cache-<time>.tar; on the CPU machine
+# `bash bench/sessions/gpu-cache.sh add` keeps the newest in .gpu-cache/ (git-ignored), which a later call
+# carries (carry [".whl", ".gpu-cache"]) and which seeds this machine's cache here. A program is found only on
+# the same kind of card, jax and XLA flags (the cache key holds them); one that is not found is compiled.
+if [ -d .gpu-cache ]; then
+  cp -rn .gpu-cache/. "$JAX_COMPILATION_CACHE_DIR"/
+  echo "seeded the compilation cache with $(find .gpu-cache -type f | wc -l) carried files"
+fi
+touch .bundles/.call-start
 # a TERM (the call's timeout) reaches the campaign too, which saves, bundles and exits; this shell then goes on
 # to keep the bundles instead of dying with it
 trap 'echo "signal: the campaign saves and bundles, then its bundles are kept"' TERM INT
@@ -27,4 +38,11 @@ fi
 python3 train/campaign.py --budget "$BUDGET" --manifest "$MANIFEST" --bundle-out "$OUT"
 rc=$?
 cp "$OUT"/bundle-*.tar.gz .bundles/ 2>/dev/null
+# this call's new cache files, newest first, up to one returned file's 16 MiB
+(cd "$JAX_COMPILATION_CACHE_DIR" && find . -type f -newer "$OLDPWD/.bundles/.call-start" -printf '%T@ %s %P\n' |
+  sort -rn | awk '{ if (total + $2 <= 15 * 2^20) { total += $2; print $3 } }' >"$OLDPWD/.bundles/.cache-list")
+if [ -s .bundles/.cache-list ]; then
+  tar -cf "$OUT/jax-cache-$(date -u +%Y%m%dT%H%M%SZ).tar" -C "$JAX_COMPILATION_CACHE_DIR" -T .bundles/.cache-list &&
+    echo "returned $(wc -l <.bundles/.cache-list) new compilation-cache files"
+fi
 exit $rc

@@ -14,8 +14,14 @@ set -u
 BUDGET=${BUDGET:-530}
 MANIFEST=${MANIFEST:-train/campaign-ladder.json}
 OUT=${OUT:?OUT must name the folder the call returns}
-export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$PWD/.jax-cache}
-mkdir -p .bundles "$OUT" "$JAX_COMPILATION_CACHE_DIR"
+# The cache's path is a part of a program's key (jax puts XLA's autotuning cache, under it, into the compile
+# options; measured on jax 0.10.2): a fixed path, linked to the repo's ignored .jax-cache/, so that a program
+# compiled in one call is found by a call whose copy of the repo lies elsewhere.
+mkdir -p .bundles "$OUT" .jax-cache
+if [ -z "${JAX_COMPILATION_CACHE_DIR:-}" ]; then
+  ln -sfn "$PWD/.jax-cache" /tmp/swarm_mjx-jax-cache
+  export JAX_COMPILATION_CACHE_DIR=/tmp/swarm_mjx-jax-cache
+fi
 # Compiled programs across calls: a call is compile-bound (a ladder run compiles for 130-160 s and trains for
 # 30-60 s), and each session's machine starts with an empty cache. So the programs (and XLA's autotuning
 # results) this call compiles come back as $OUT/jax-cache-<time>.tar; on the CPU machine
@@ -38,9 +44,16 @@ fi
 python3 train/campaign.py --budget "$BUDGET" --manifest "$MANIFEST" --bundle-out "$OUT"
 rc=$?
 cp "$OUT"/bundle-*.tar.gz .bundles/ 2>/dev/null
-# this call's new cache files, newest first, up to one returned file's 16 MiB
-(cd "$JAX_COMPILATION_CACHE_DIR" && find . -type f -newer "$OLDPWD/.bundles/.call-start" -printf '%T@ %s %P\n' |
-  sort -rn | awk '{ if (total + $2 <= 15 * 2^20) { total += $2; print $3 } }' >"$OLDPWD/.bundles/.cache-list")
+# This call's new cache files, newest first, in one file of at most 15 MiB, and only where the bundles leave
+# room in what a call returns (8 files, 64 MiB together): the bundles come first.
+files=$(find "$OUT" -type f | wc -l)
+room=$(( (62 * 2**20 - $(du -sb "$OUT" | cut -f1)) ))
+[ "$room" -gt $((15 * 2**20)) ] && room=$((15 * 2**20))
+: >.bundles/.cache-list
+if [ "$files" -lt 8 ] && [ "$room" -gt 0 ]; then
+  (cd "$JAX_COMPILATION_CACHE_DIR" && find . -type f -newer "$OLDPWD/.bundles/.call-start" -printf '%T@ %s %P\n' |
+    sort -rn | awk -v room="$room" '{ if (total + $2 <= room) { total += $2; print $3 } }' >"$OLDPWD/.bundles/.cache-list")
+fi
 if [ -s .bundles/.cache-list ]; then
   tar -cf "$OUT/jax-cache-$(date -u +%Y%m%dT%H%M%SZ).tar" -C "$JAX_COMPILATION_CACHE_DIR" -T .bundles/.cache-list &&
     echo "returned $(wc -l <.bundles/.cache-list) new compilation-cache files"

@@ -52,7 +52,7 @@ room=$(( (62 * 2**20 - $(du -sb "$OUT" | cut -f1)) ))
 : >.bundles/.cache-list
 if [ "$files" -lt 8 ] && [ "$room" -gt 0 ]; then
   (cd "$JAX_COMPILATION_CACHE_DIR" && find . -type f -newer "$OLDPWD/.bundles/.call-start" -printf '%T@ %s %P\n' |
-    sort -rn | awk -v room="$room" '{ if (total + $2 <= room) { total += $2; print $3 } }' >"$OLDPWD/.bundles/.cache-list")
+    sort -rn | awk -v room="$room" '{ if (total + $2 + 1536 <= room) { total += $2 + 1536; print $3 } }' >"$OLDPWD/.bundles/.cache-list")
 fi
 if [ -s .bundles/.cache-list ]; then
   tar -cf "$OUT/jax-cache-$(date -u +%Y%m%dT%H%M%SZ).tar" -C "$JAX_COMPILATION_CACHE_DIR" -T .bundles/.cache-list &&

@@ -1,0 +1,124 @@
+"""How well can formation be done at all? A scripted controller that knows the answer, at several team sizes.
+
+    python scripts/formation_oracle.py --sizes 4 6 10 20 --episodes 64 --out formation_oracle.json
+
+At the episode's start each agent is given its target as the reward will score it once the formation stands:
+the n/2 agents nearest the landmark take the inner pentagon, the rest the outer one, each ring by an optimal
+assignment (scipy). Then every control step each agent steers its *resting point* (where it would stop if it
+pushed no more: position + velocity x mass / damping, the scene's linear damping) to its target:
+
+- ``discrete`` (the scene's default actions): push along the axis whose resting-point error is larger when that
+  error exceeds ``--deadband`` (default: half the 0.2 m one push moves a resting point), else no-op. A push
+  moves the resting point by force x control_dt / damping = 0.2 m, so from rest an agent's resting points lie
+  on a 0.2 m lattice through its start: it can stand within 0.1 of a point only where that lattice passes
+  within 0.1 of it, about pi x 0.1^2 / 0.2^2 = 0.79 of the time. Standing still, n agents all do by chance
+  about 0.79^n (0.09 at n = 10, 0.008 at n = 20); the episode also ends in success the first instant every
+  agent is within 0.1 at once, moving or not, which this controller does not aim for.
+- ``continuous`` (``continuous_actions=True``): a saturated proportional push on the resting-point error.
+
+Per size and mode: the success rate (the scene's own metric, any step of the episode) and the mean assigned
+distance at the episode's last step, over ``--episodes`` episodes; printed and written to ``--out`` after each row.
+The learned policies' rates are in docs/RESULTS.md; this says what the task allows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+import swarm_mjx
+
+MODES = ("discrete", "continuous")
+
+
+def assign_targets(env, pos: np.ndarray, landmark: np.ndarray) -> np.ndarray:
+    """[N, 2] each agent's target: nearest n/2 to the landmark on the inner ring, each ring assigned optimally."""
+    m = env.n_agents // 2
+    order = np.argsort(np.linalg.norm(pos - landmark, axis=-1), kind="stable")
+    inner, outer = (np.asarray(t) for t in env.targets(jnp.asarray(landmark)))
+    out = np.zeros_like(pos)
+    for agents, points in ((order[:m], inner), (order[m:], outer)):
+        cost = np.linalg.norm(pos[agents][:, None, :] - points[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        out[agents[rows]] = points[cols]
+    return out
+
+
+def act(error: np.ndarray, mode: str, deadband: float, gain: float) -> np.ndarray:
+    """Actions [E, N] (discrete) or [E, N, 2] (continuous) from resting-point errors [E, N, 2]."""
+    if mode == "continuous":
+        return np.clip(gain * error, -1.0, 1.0).astype(np.float32)
+    axis = np.argmax(np.abs(error), axis=-1)  # 0: x, 1: y
+    value = np.take_along_axis(error, axis[..., None], axis=-1)[..., 0]
+    # Discrete(5): no-op, -x, +x, -y, +y
+    push = 1 + 2 * axis + (value > 0)
+    return np.where(np.abs(value) > deadband, push, 0).astype(np.int32)
+
+
+def run(n: int, mode: str, episodes: int, seed: int, deadband: float, gain: float) -> dict:
+    env = swarm_mjx.make("formation", n_agents=n, continuous_actions=mode == "continuous")
+    cfg = env.config
+    tau = cfg.agent_mass / cfg.agent_damping  # velocity x tau: the distance an agent coasts to rest
+    reset = jax.jit(jax.vmap(env.reset))
+    step = jax.jit(jax.vmap(env.step))
+    state = reset(jax.random.split(jax.random.PRNGKey(seed), episodes))
+    obs = jax.device_get(state.obs)
+    pos, landmark = obs.self[..., :2], obs.self[:, 0, :2] + obs.entities[:, 0, 0, :2]
+    targets = np.stack([assign_targets(env, pos[e], landmark[e]) for e in range(episodes)])
+    alive = np.ones(episodes, bool)
+    success = np.zeros(episodes, bool)
+    last_distance = np.zeros(episodes)
+    for _ in range(cfg.episode_length):
+        obs = jax.device_get(state.obs)
+        rest = obs.self[..., :2] + tau * obs.self[..., 2:4]
+        state = step(state, jnp.asarray(act(targets - rest, mode, deadband, gain)))
+        metrics = jax.device_get(state.metrics)
+        done = np.asarray(jax.device_get(state.terminated | state.truncated))
+        success |= alive & (np.asarray(metrics["success"]) > 0)
+        last_distance = np.where(alive, np.asarray(metrics["mean_assigned_distance"]), last_distance)
+        alive &= ~done
+        if not alive.any():
+            break
+    return {
+        "n": n,
+        "mode": mode,
+        "episodes": episodes,
+        "success_rate": round(float(success.mean()), 3),
+        "mean_assigned_distance_at_end": round(float(last_distance.mean()), 3),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", type=int, nargs="+", default=[4, 6, 10, 20])
+    p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--deadband", type=float, default=0.1, help="discrete: push only past this error (m)")
+    p.add_argument("--gain", type=float, default=5.0, help="continuous: action per metre of error")
+    p.add_argument("--out", type=Path, default=Path("formation_oracle.json"))
+    args = p.parse_args()
+    if args.episodes < 1 or any(n < 2 or n % 2 for n in args.sizes):
+        p.error("--episodes must be >= 1 and --sizes even numbers >= 2")
+    rows = []
+    for n in args.sizes:
+        for mode in args.modes:
+            t0 = time.perf_counter()
+            row = {**run(n, mode, args.episodes, args.seed, args.deadband, args.gain)}
+            row["seconds"] = round(time.perf_counter() - t0, 1)
+            print(row, flush=True)
+            rows.append(row)
+            args.out.write_text(
+                json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows}, indent=1)
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -7,13 +7,15 @@ the n/2 agents nearest the landmark take the inner pentagon, the rest the outer 
 assignment (scipy). Then every control step each agent steers its *resting point* (where it would stop if it
 pushed no more: position + velocity x mass / damping, the scene's linear damping) to its target:
 
-- ``discrete`` (the scene's default actions): push along the axis whose resting-point error is larger when that
-  error exceeds ``--deadband`` (default: half the 0.2 m one push moves a resting point), else no-op. A push
-  moves the resting point by force x control_dt / damping = 0.2 m, so from rest an agent's resting points lie
-  on a 0.2 m lattice through its start: it can stand within 0.1 of a point only where that lattice passes
-  within 0.1 of it, about pi x 0.1^2 / 0.2^2 = 0.79 of the time. Standing still, n agents all do by chance
-  about 0.79^n (0.09 at n = 10, 0.008 at n = 20); the episode also ends in success the first instant every
-  agent is within 0.1 at once, moving or not, which this controller does not aim for.
+- ``discrete`` (the scene's default actions): the action whose push moves the resting point nearest the
+  target: from rest a push moves it by force x control_dt / damping = 0.2 m along its axis (times its push
+  level with ``--push-levels``), so with the default actions the agent pushes along the axis whose error is the
+  larger when that error exceeds 0.1 m, else waits. From rest an agent's resting points lie on a 0.2 m lattice
+  through its start: it can stand within 0.1 of a point only where that lattice passes within 0.1 of it, about
+  pi x 0.1^2 / 0.2^2 = 0.79 of the time. Standing still, n agents all do by chance about 0.79^n (0.09 at
+  n = 10, 0.008 at n = 20); the episode also ends in success the first instant every agent is within 0.1 at
+  once, moving or not, which this controller does not aim for. ``--push-levels 1.0 0.25`` (Discrete(9)) makes
+  the lattice 0.05 m.
 - ``continuous`` (``continuous_actions=True``): a saturated proportional push on the resting-point error.
 
 Per size and mode: the success rate (the scene's own metric, any step of the episode) and the mean assigned
@@ -34,6 +36,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 import swarm_mjx
+from swarm_mjx.env import discrete_controls
 
 MODES = ("discrete", "continuous")
 
@@ -51,21 +54,20 @@ def assign_targets(env, pos: np.ndarray, landmark: np.ndarray) -> np.ndarray:
     return out
 
 
-def act(error: np.ndarray, mode: str, deadband: float, gain: float) -> np.ndarray:
-    """Actions [E, N] (discrete) or [E, N, 2] (continuous) from resting-point errors [E, N, 2]."""
+def act(error: np.ndarray, mode: str, gain: float, moves: np.ndarray) -> np.ndarray:
+    """Actions [E, N] (discrete) or [E, N, 2] (continuous) from resting-point errors [E, N, 2]; ``moves`` [K, 2]
+    is how far each discrete action moves a resting point (the first, the no-op, not at all)."""
     if mode == "continuous":
         return np.clip(gain * error, -1.0, 1.0).astype(np.float32)
-    axis = np.argmax(np.abs(error), axis=-1)  # 0: x, 1: y
-    value = np.take_along_axis(error, axis[..., None], axis=-1)[..., 0]
-    # Discrete(5): no-op, -x, +x, -y, +y
-    push = 1 + 2 * axis + (value > 0)
-    return np.where(np.abs(value) > deadband, push, 0).astype(np.int32)
+    miss = np.linalg.norm(error[..., None, :] - moves, axis=-1)  # [E, N, K]
+    return np.argmin(miss, axis=-1).astype(np.int32)  # ties: the lower action, so the no-op first
 
 
-def run(n: int, mode: str, episodes: int, seed: int, deadband: float, gain: float) -> dict:
-    env = swarm_mjx.make("formation", n_agents=n, continuous_actions=mode == "continuous")
+def run(n: int, mode: str, episodes: int, seed: int, gain: float, push_levels: tuple[float, ...] = (1.0,)) -> dict:
+    env = swarm_mjx.make("formation", n_agents=n, continuous_actions=mode == "continuous", push_levels=push_levels)
     cfg = env.config
     tau = cfg.agent_mass / cfg.agent_damping  # velocity x tau: the distance an agent coasts to rest
+    moves = discrete_controls(push_levels) * cfg.force * cfg.control_dt / cfg.agent_damping
     reset = jax.jit(jax.vmap(env.reset))
     step = jax.jit(jax.vmap(env.step))
     state = reset(jax.random.split(jax.random.PRNGKey(seed), episodes))
@@ -78,7 +80,7 @@ def run(n: int, mode: str, episodes: int, seed: int, deadband: float, gain: floa
     for _ in range(cfg.episode_length):
         obs = jax.device_get(state.obs)
         rest = obs.self[..., :2] + tau * obs.self[..., 2:4]
-        state = step(state, jnp.asarray(act(targets - rest, mode, deadband, gain)))
+        state = step(state, jnp.asarray(act(targets - rest, mode, gain, moves)))
         metrics = jax.device_get(state.metrics)
         done = np.asarray(jax.device_get(state.terminated | state.truncated))
         success |= alive & (np.asarray(metrics["success"]) > 0)
@@ -89,6 +91,7 @@ def run(n: int, mode: str, episodes: int, seed: int, deadband: float, gain: floa
     return {
         "n": n,
         "mode": mode,
+        "push_levels": list(push_levels) if mode == "discrete" else None,
         "episodes": episodes,
         "success_rate": round(float(success.mean()), 3),
         "mean_assigned_distance_at_end": round(float(last_distance.mean()), 3),
@@ -101,7 +104,7 @@ def main() -> None:
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--deadband", type=float, default=0.1, help="discrete: push only past this error (m)")
+    p.add_argument("--push-levels", type=float, nargs="+", default=[1.0], help="discrete: EnvConfig.push_levels")
     p.add_argument("--gain", type=float, default=5.0, help="continuous: action per metre of error")
     p.add_argument("--out", type=Path, default=Path("formation_oracle.json"))
     args = p.parse_args()
@@ -111,7 +114,7 @@ def main() -> None:
     for n in args.sizes:
         for mode in args.modes:
             t0 = time.perf_counter()
-            row = {**run(n, mode, args.episodes, args.seed, args.deadband, args.gain)}
+            row = run(n, mode, args.episodes, args.seed, args.gain, tuple(args.push_levels))
             row["seconds"] = round(time.perf_counter() - t0, 1)
             print(row, flush=True)
             rows.append(row)

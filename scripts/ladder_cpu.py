@@ -76,7 +76,7 @@ def make_diagnose(env, network, num_envs: int = 64):
 
 def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, init_n=None) -> tuple[dict, object]:
     """(the row, the final parameters); ``init_params``: start from these (trained at ``init_n`` agents)."""
-    env = swarm_mjx.make(scene, n_agents=n, episode_length=episode_length)
+    env = swarm_mjx.make(scene, n_agents=n, episode_length=episode_length, push_levels=tuple(args.push_levels))
     base = config.preset("ppo", "cpu")
     learner_cfg = dataclasses.replace(
         base.learner,
@@ -141,6 +141,7 @@ def run(scene, n, attention, seed, args, lr, episode_length, init_params=None, i
         "activations": network_cfg.activations,
         "entity_layers": network_cfg.entity_layers,
         "episode_length": episode_length,
+        "push_levels": list(args.push_levels),
         "to_50": steps_to(curve, 0.5),
         "to_80": steps_to(curve, 0.8),
         "curve": curve,
@@ -157,6 +158,9 @@ def main() -> None:
     p.add_argument("--lr", type=float, nargs="+", default=[1e-3])
     p.add_argument("--episode-length", type=int, nargs="+", default=[50])
     p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument(
+        "--push-levels", type=float, nargs="+", default=[1.0], help="EnvConfig.push_levels: 1.0 0.25 for Discrete(9)"
+    )
     p.add_argument("--num-steps", type=int, default=32)
     p.add_argument("--epochs", type=int, default=4)
     p.add_argument("--minibatches", type=int, default=4)

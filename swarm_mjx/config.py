@@ -37,9 +37,17 @@ class EnvSpec:
     """Agents in the scene (soccer: both teams); default: the scene's own (30, 20, 20)."""
     episode_length: int | None = None
     """Control steps per episode; default: the scene's own."""
+    push_levels: tuple[float, ...] | None = None
+    """Discrete actions' push strengths as fractions of the force (``EnvConfig.push_levels``), e.g. ``1.0 0.25``
+    for Discrete(9); default: the scene's own, ``(1.0,)``, Discrete(5). An experiment's option, not the paper's."""
 
-    def overrides(self) -> dict[str, int]:
-        sizes = {"n_agents": self.n_agents, "episode_length": self.episode_length}
+    def __post_init__(self):
+        if self.push_levels is not None:  # JSON gives a list; the tree compares and hashes as a tuple
+            levels = tuple(self.push_levels)
+            object.__setattr__(self, "push_levels", None if levels == (1.0,) else levels)  # the default: None
+
+    def overrides(self) -> dict[str, Any]:
+        sizes = {"n_agents": self.n_agents, "episode_length": self.episode_length, "push_levels": self.push_levels}
         return {k: v for k, v in sizes.items() if v is not None}
 
     def make(self):

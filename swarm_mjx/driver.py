@@ -384,7 +384,8 @@ def warm_start(cfg: Config, learner: Learner, state):
         src = config.from_dict(saved)
         if src.algo != cfg.algo:
             raise ValueError(f"--init-from {source} holds {src.algo} parameters; this is a {cfg.algo} run")
-        changed = [p for p in config.differences(src, cfg) if p.startswith("network.")]
+        # The network's flags, and the action set its policy head is shaped by.
+        changed = [p for p in config.differences(src, cfg) if p.startswith("network.") or p == "env.push_levels"]
         if changed:
             named = ", ".join(f"{config.flag(p)} {_value(src, p)!r} (this run: {_value(cfg, p)!r})" for p in changed)
             raise ValueError(f"--init-from {source} was trained with {named}; pass the same network flags")

@@ -26,6 +26,16 @@ from swarm_mjx.scenes import compose
 # Discrete actions, MAPE's order: no-op, -x, +x, -y, +y (a unit control; the actuator gear sets the force).
 DISCRETE_CONTROLS = np.array([[0, 0], [-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.float32)
 NUM_DISCRETE_ACTIONS = 5
+"""The default action count; an env's own is ``SwarmEnv.num_actions`` (more with ``EnvConfig.push_levels``)."""
+
+
+def discrete_controls(push_levels: tuple[float, ...] = (1.0,)) -> np.ndarray:
+    """[1 + 4 L, 2] unit controls of the discrete actions: no-op, then -x, +x, -y, +y at each push level in
+    turn (the default ``(1.0,)``: ``DISCRETE_CONTROLS``)."""
+    pushes = [DISCRETE_CONTROLS[1:] * np.float32(level) for level in push_levels]
+    return np.concatenate([DISCRETE_CONTROLS[:1], *pushes]).astype(np.float32)
+
+
 # A speed far above the 2 m/s terminal speed: beyond it the state is called exploding.
 MAX_SPEED = 50.0
 # Likewise a position further from the arena than MAX_SPEED times the elapsed time (``SwarmEnv.position_limit``).
@@ -41,6 +51,13 @@ class EnvConfig:
     """Control steps before truncation."""
     continuous_actions: bool = False
     """False: Discrete(5) per agent. True: Box(-1, 1, (2,)) scaling the same force."""
+    push_levels: tuple[float, ...] = (1.0,)
+    """Discrete actions: the fractions of ``force`` a push may take, each in (0, 1]. The default is the SPEC's
+    (and MAPE's) Discrete(5); ``(1.0, 0.25)`` gives Discrete(9): no-op, the four full pushes (actions 1-4, as
+    before), then the four quarter pushes. A full push moves an agent's resting point by force x control_dt /
+    damping = 0.2 m, so with the default the points an agent can come to rest at lie on a 0.2 m lattice; a
+    quarter push makes it 0.05 m. An experiment's option (docs/RESULTS.md, "Formation's action lattice"), not
+    the paper's; ignored with ``continuous_actions``."""
     comm_radius: float | None = None
     """Agents further apart than this may not attend to each other; None: all pairs."""
     control_dt: float = 0.1
@@ -124,6 +141,17 @@ class EnvConfig:
                 check_number(self, name, (">=", 1), integer=True)
         check_number(self, "max_geom_pairs", (">=", 0), integer=True)
         check_bool(self, "continuous_actions")
+        levels = self.push_levels
+        if (
+            not isinstance(levels, tuple)
+            or not levels
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) and 0 < v <= 1 for v in levels)
+            or len(set(levels)) != len(levels)
+        ):
+            raise ValueError(
+                f"{type(self).__name__}.push_levels must be a non-empty tuple of distinct numbers in (0, 1] "
+                f"(fractions of the force, e.g. (1.0, 0.25)), got {levels!r}"
+            )
         check_bool(self, "assignment_warm_start")
         check_number(self, "comm_radius", (">", 0), optional=True)
         for name in ("control_dt", "agent_radius", "agent_mass", "force"):
@@ -307,8 +335,8 @@ class SwarmEnv:
 
     @property
     def num_actions(self) -> int:
-        """Discrete actions per agent (5); in continuous mode, the action dimension (2)."""
-        return 2 if self.config.continuous_actions else NUM_DISCRETE_ACTIONS
+        """Discrete actions per agent (5; 1 + 4 per push level); in continuous mode, the action dimension (2)."""
+        return 2 if self.config.continuous_actions else 1 + 4 * len(self.config.push_levels)
 
     @property
     def team(self) -> np.ndarray:
@@ -482,8 +510,8 @@ class SwarmEnv:
                     f"{self.name}: actions must be finite float32 values (those beyond [-1, 1] act as clipped); "
                     f"{agents} got {values[np.any(bad, axis=-1)].tolist()}"
                 )
-        elif values.min() < 0 or values.max() >= NUM_DISCRETE_ACTIONS:
-            raise ValueError(f"{self.name}: discrete actions must lie in [0, {NUM_DISCRETE_ACTIONS}), got {values}")
+        elif values.min() < 0 or values.max() >= self.num_actions:
+            raise ValueError(f"{self.name}: discrete actions must lie in [0, {self.num_actions}), got {values}")
 
     def action_to_ctrl(self, action) -> tuple[jax.Array, jax.Array]:
         """Actions → unit controls [N, 2] in the world frame, and an ``invalid`` flag."""
@@ -493,8 +521,9 @@ class SwarmEnv:
             invalid = ~jnp.all(jnp.isfinite(action))
             ctrl = jnp.clip(action.astype(jnp.float32), -1.0, 1.0)
         else:
-            invalid = jnp.any((action < 0) | (action >= NUM_DISCRETE_ACTIONS))
-            ctrl = jnp.asarray(DISCRETE_CONTROLS)[jnp.clip(action, 0, NUM_DISCRETE_ACTIONS - 1)]
+            k = self.num_actions
+            invalid = jnp.any((action < 0) | (action >= k))
+            ctrl = jnp.asarray(discrete_controls(self.config.push_levels))[jnp.clip(action, 0, k - 1)]
         ctrl = ctrl * self._frame_sign()
         return jnp.where(invalid, 0.0, ctrl), invalid
 

@@ -33,7 +33,8 @@ policy plays either colour (the colour is in the agent's name). The communicatio
 per-agent feature: ``adjacency()`` returns the current [N, N] bool matrix (rows and columns in
 ``possible_agents`` order).
 
-Actions: ``Discrete(5)`` (no-op, -x, +x, -y, +y; soccer: in the team's mirrored frame), or with
+Actions: ``Discrete(5)`` (no-op, -x, +x, -y, +y; soccer: in the team's mirrored frame; four more per extra
+``push_levels`` entry), or with
 ``continuous_actions=True`` ``Box(-1, 1, (2,), float32)`` scaling the same force; values outside [-1, 1]
 act exactly like clipped ones.
 
@@ -68,7 +69,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 from swarm_mjx.acting import flat_obs
 from swarm_mjx.cpu import CpuEnv
-from swarm_mjx.env import NUM_DISCRETE_ACTIONS, Obs
+from swarm_mjx.env import Obs
 from swarm_mjx.registry import make
 
 RENDER_MODES = ("rgb_array",)
@@ -145,7 +146,7 @@ class SwarmParallelEnv(ParallelEnv):
     def _make_action_space(self) -> gymnasium.spaces.Space:
         if self._continuous:
             return gymnasium.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        return gymnasium.spaces.Discrete(NUM_DISCRETE_ACTIONS)
+        return gymnasium.spaces.Discrete(self.swarm_env.num_actions)
 
     # ----- PettingZoo API -------------------------------------------------------------------------
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -266,15 +267,16 @@ class SwarmParallelEnv(ParallelEnv):
         return np.stack([convert(a, actions[a]) for a in self.agents])
 
     def _discrete_action(self, agent: str, action: Any) -> np.int32:
+        k = self.swarm_env.num_actions
         value = np.asarray(action) if isinstance(action, np.ndarray | np.generic) else action
         is_int = isinstance(value, int) or (isinstance(value, np.ndarray) and np.issubdtype(value.dtype, np.integer))
         if isinstance(value, bool) or not is_int or np.shape(value) != ():
             raise ValueError(
-                f"{self}: action for {agent!r} must be an integer in [0, {NUM_DISCRETE_ACTIONS}) (Discrete), "
+                f"{self}: action for {agent!r} must be an integer in [0, {k}) (Discrete), "
                 f"got {action!r} of type {type(action).__name__} and shape {np.shape(action)}"
             )
-        if not 0 <= int(value) < NUM_DISCRETE_ACTIONS:
-            raise ValueError(f"{self}: action for {agent!r} must lie in [0, {NUM_DISCRETE_ACTIONS}), got {int(value)}")
+        if not 0 <= int(value) < k:
+            raise ValueError(f"{self}: action for {agent!r} must lie in [0, {k}), got {int(value)}")
         return np.int32(value)
 
     def _continuous_action(self, agent: str, action: Any) -> np.ndarray:

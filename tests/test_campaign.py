@@ -115,6 +115,12 @@ def test_manifest_order_names_and_errors(tmp_path):
     assert campaign._line_label(cur.name, cur.cfg, None) == "sparse-nlr0.1-cur"
     with pytest.raises(ValueError, match="a tag is letters"):
         campaign.expand({"grid": [{**tagged, "tag": "a/b"}]})
+    # An env setting through ``set``: the JSON's list arrives as EnvConfig's tuple, the action count follows.
+    (fine,) = [
+        e for e in campaign.load_manifest(ROOT / "train" / "campaign-ladder.json") if e.name.endswith("dense-fine")
+    ]
+    assert fine.name == "formation-10-dense-fine" and fine.cfg.env.push_levels == (1.0, 0.25)
+    assert fine.cfg.env.make().num_actions == 9 and campaign._line_label(fine.name, fine.cfg, None) == "dense-fine"
 
 
 def test_a_curriculum_takes_steps_per_size_and_the_grid_continues_the_ladder():

@@ -333,6 +333,11 @@ def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_pa
     wider = dataclasses.replace(cfg, network=dataclasses.replace(cfg.network, hidden=2 * cfg.network.hidden))
     with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
         driver.warm_start(wider, learner, fresh)
+    # Finer pushes reshape the policy head: the flag is named. The JSON's list reads back as the tuple.
+    finer = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, push_levels=[1.0, 0.25]))
+    assert finer.env.push_levels == (1.0, 0.25) and config.from_dict(config.to_dict(finer)) == finer
+    with pytest.raises(ValueError, match=r"was trained with --push-levels None \(this run: \(1.0, 0.25\)\)"):
+        driver.warm_start(finer, learner, fresh)
     _, wide = restore.build(wider)  # shapes that do not fit either: the flag is named, not an array
     with pytest.raises(ValueError, match=f"was trained with --hidden {cfg.network.hidden!r}"):
         driver.warm_start(wider, wide, driver.init_seeds(wide.init)(jax.random.split(jax.random.PRNGKey(1), 2)))

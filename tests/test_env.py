@@ -13,7 +13,8 @@ from conftest import jitted, small_env
 from scipy.optimize import linear_sum_assignment
 
 import swarm_mjx
-from swarm_mjx import wrappers
+from swarm_mjx import env as env_mod
+from swarm_mjx import pettingzoo, wrappers
 from swarm_mjx.cpu import CpuEnv
 from swarm_mjx.env import Snapshot
 from swarm_mjx.nn import make_network
@@ -76,6 +77,10 @@ def test_unknown_scene_lists_valid_ones():
         ("soccer", {"half_x": -1.2}, r"half_x must be a finite number > 0, got -1.2"),
         ("soccer", {"kickoff_gap": 1.2}, r"kickoff_gap must be a finite number >= 0 and < 1.2"),
         ("soccer", {"goal_weight": float("nan")}, r"goal_weight must be a finite number, got nan"),
+        ("formation", {"push_levels": (1.0, 1.5)}, r"push_levels must be .* numbers in \(0, 1\]"),
+        ("formation", {"push_levels": ()}, r"push_levels must be a non-empty tuple"),
+        ("coverage", {"push_levels": (0.5, 0.5)}, r"push_levels must be .*distinct"),
+        ("coverage", {"push_levels": [1.0, 0.25]}, r"push_levels must be a non-empty tuple"),
     ],
 )
 def test_invalid_config_is_a_value_error(scene, overrides, message):
@@ -373,6 +378,33 @@ def test_soccer_scripted_team_goes_for_the_ball_from_behind():
     np.testing.assert_array_equal(env.scripted_actions(obs), [plus_x, minus_y, plus_x, minus_x])
     batched = jax.tree.map(lambda x: jnp.stack([x, x]), obs)  # any leading batch axes
     assert env.scripted_actions(batched).shape == (2, 4)
+
+
+def test_push_levels_add_weaker_pushes_that_move_the_resting_point_by_their_fraction():
+    """``push_levels=(1.0, 0.25)``: Discrete(9), actions 1-4 the full pushes as before, 5-8 the quarter ones.
+    A push from rest moves an agent's resting point (position + velocity x mass / damping) by the fraction
+    times force x control_dt / damping = 0.2 m; the PettingZoo space and the action checks follow."""
+    base, fine = swarm_mjx.make("coverage", n_agents=1), swarm_mjx.make("coverage", n_agents=1, push_levels=(1.0, 0.25))
+    assert (base.num_actions, fine.num_actions) == (5, 9)
+    np.testing.assert_array_equal(env_mod.discrete_controls(), env_mod.DISCRETE_CONTROLS)
+    cfg = fine.config
+    tau = cfg.agent_mass / cfg.agent_damping
+    step = jax.jit(fine.step)
+    state = jax.jit(fine.reset)(jax.random.PRNGKey(0))
+    rest = lambda s: np.asarray(s.obs.self[0, :2] + tau * s.obs.self[0, 2:4])
+    for action, expected in ((2, [0.2, 0.0]), (6, [0.05, 0.0]), (7, [0.0, -0.05]), (0, [0.0, 0.0])):
+        before = rest(state)
+        state = step(state, jnp.array([action], jnp.int32))
+        # 0.2045 for the full push: the Euler substeps add 2% to the continuous-time 0.2 m.
+        moved = rest(state) - before
+        np.testing.assert_allclose(moved, expected, atol=0.03 * np.abs(expected).max() + 2e-3, err_msg=f"{action}")
+    with pytest.raises(ValueError, match=r"\[0, 9\)"):
+        fine.step(state, jnp.array([9], jnp.int32))
+    par = pettingzoo.parallel_env("coverage", n_agents=1, push_levels=(1.0, 0.25))
+    assert par.action_space(par.possible_agents[0]).n == 9
+    par.reset(seed=0)
+    with pytest.raises(ValueError, match=r"\[0, 9\)"):
+        par.step({par.possible_agents[0]: 9})
 
 
 def test_soccer_entity_types():

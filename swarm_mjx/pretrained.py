@@ -3,7 +3,8 @@ the config it was trained under and a note of where it came from (machine, env s
 
     python -m swarm_mjx.render --pretrained soccer-2v2-1m-cpu       # film it (--n-agents: another team size)
     python -m swarm_mjx.render --pretrained soccer                  # soccer's best shipped one (BY_SCENE)
-    python train/ppo_mjx.py --scene soccer --init-from pretrained:soccer   # fine-tune from it
+    python train/ppo_mjx.py --scene soccer --init-from pretrained:soccer-2v2-1m-cpu   # fine-tune from it
+    python train/ppo_mjx.py --scene soccer --hidden 128 --init-from pretrained:soccer  # a GPU one: its network flags
     python scripts/ship_policy.py runs/soccer-... soccer-10v10-gpu --note "..."   # add or replace one
 
 The network does not depend on n, so a policy films and fine-tunes at any size of its scene.
@@ -27,14 +28,16 @@ PREFIX = "pretrained:"
 BY_SCENE = {
     "coverage": "coverage-10-sparse-cur-gpu",
     "formation": "formation-6-sparsemax-gpu",
-    "soccer": "soccer-2v2-1m-cpu",
+    "soccer": "soccer-10v10-sparse-cur-partial-gpu",
 }
 """A scene's name in place of a policy's: the shipped policy of that scene with the best measured result at the
 largest size (docs/RESULTS.md, 64 greedy episodes, one program per scene: coverage-10-sparse-cur-gpu 0.91 at
 coverage-10, where coverage-5-sparse-cur-gpu makes 0.45 without retraining; coverage-10-sparsemax-cur-gpu's 0.94
 there is within one standard error, about 0.04, so the paper's network stays; formation-6-sparsemax-gpu 0.92 at
-formation-6, where formation-4-sparsemax-cpu, 0.98 at formation-4, makes 0.00; soccer wins 0.38 against the
-scripted team; one seed each). Change an entry when a better policy of its scene is shipped."""
+formation-6, where formation-4-sparsemax-cpu, 0.98 at formation-4, makes 0.00; soccer at 10 v 10, 64 greedy
+games a colour: soccer-10v10-sparse-cur-partial-gpu wins 0.40 / loses 0.02 against the scripted team and 0.59 /
+0.00 against random actions, where soccer-2v2-1m-cpu made 0.32 / 0.04 and 0.58 / 0.01; one seed each). Change an
+entry when a better policy of its scene is shipped."""
 
 
 def folder() -> Path:

@@ -31,28 +31,32 @@ def _scores(env, rec: dict) -> dict[str, Any]:
     return out
 
 
-def make_periodic(env, network, num_episodes: int = 30):
+def make_periodic(env, network, num_episodes: int = 30, sampled: bool = False):
     """``scores(params, keys) -> {name: [S]}``: ``evaluate``'s rates and reward per step for S seeds' params
     (leading axis S) at once, ``num_episodes`` greedy episodes each, as one jitted batched rollout (compiled
-    once, so evaluating every few hundred training episodes stays cheap)."""
+    once, so evaluating every few hundred training episodes stays cheap). ``sampled``: the actions are drawn
+    from the policy, as in training, instead of its argmax (not the paper's metric; a diagnostic)."""
 
     def one(params, key):
-        act = acting.greedy_policy(network, params)
+        act = acting.make_policy(network, params, sampled)
         rec = acting.records(env, act, key, env.config.episode_length, num_episodes, auto_reset=False)
         return _scores(env, _team0(env, rec))
 
     return jax.jit(jax.vmap(one))
 
 
-def at_size(scene: str, n: int, network, params, seed: int, num_episodes: int = 64) -> dict[str, Any]:
+def at_size(
+    scene: str, n: int, network, params, seed: int, num_episodes: int = 64, sampled: bool = False
+) -> dict[str, Any]:
     """``make_periodic``'s scores (host arrays ``[S]``) of S seeds' ``params`` (leading axis S) in ``scene`` with
     ``n`` agents: a policy played without retraining at another team size (the network does not depend on n).
-    The seeds' keys are split from ``seed`` alike for every policy, so policies compare on the same episodes."""
+    The seeds' keys are split from ``seed`` alike for every policy, so policies compare on the same episodes.
+    ``sampled``: as ``make_periodic``'s."""
     import swarm_mjx  # the package imports this module
 
     keys = jax.random.split(jax.random.PRNGKey(seed), len(jax.tree.leaves(params)[0]))
     env = swarm_mjx.make(scene, n_agents=n)
-    return jax.device_get(make_periodic(env, network, num_episodes)(params, keys))
+    return jax.device_get(make_periodic(env, network, num_episodes, sampled)(params, keys))
 
 
 def _policy_with_heads(network, params) -> acting.Policy:

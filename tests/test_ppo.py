@@ -250,6 +250,27 @@ def test_sampled_policy_draws_each_agent_of_each_env_from_the_policy():
     assert (np.asarray(greedy) == 3).all()
 
 
+def test_periodic_evaluation_samples_only_when_asked():
+    """``make_periodic(sampled=True)`` (``scripts/transfer_eval.py --sampled``) draws the actions from the
+    policy; by default it plays the argmax, here the no-op, so it scores as a team that never pushes."""
+    env = swarm_mjx.make("coverage", n_agents=3, episode_length=6)
+    logits = jnp.log(jnp.asarray([0.6, 0.1, 0.1, 0.1, 0.1]))
+    params, keys = logits[None], jax.random.split(jax.random.PRNGKey(3), 1)  # one seed
+    greedy = evaluate.make_periodic(env, _FixedLogits, 8)(params, keys)
+    sampled = evaluate.make_periodic(env, _FixedLogits, 8, sampled=True)(params, keys)
+    again = evaluate.make_periodic(env, _FixedLogits, 8, sampled=True)(params, keys)
+
+    def one(key):  # the same episodes with a hand-written policy that never pushes
+        still = lambda obs, k: jnp.zeros(obs.self.shape[:-1], jnp.int32)  # noqa: E731
+        rec = acting.records(env, still, key, env.config.episode_length, 8, auto_reset=False)
+        return evaluate._scores(env, evaluate._team0(env, rec))
+
+    still = jax.vmap(one)(keys)
+    np.testing.assert_allclose(greedy["reward_per_step"], still["reward_per_step"], rtol=1e-6)
+    assert abs(float(sampled["reward_per_step"][0]) - float(still["reward_per_step"][0])) > 1e-3
+    np.testing.assert_array_equal(sampled["reward_per_step"], again["reward_per_step"])
+
+
 def test_cross_play_scores_reproduce_the_paper():
     table = {
         "sparse": {"sparse": (48, 0, 2), "dense": (15, 0, 35), "MAAC": (26, 0, 24)},

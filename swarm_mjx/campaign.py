@@ -97,6 +97,7 @@ class Entry(NamedTuple):
     name: str
     cfg: Config
     source: str | None = None
+    keep: bool = False  # the manifest's ``"keep": true``: its parameters are kept once it has finished (keep_needed)
 
 
 # ----- the manifest ---------------------------------------------------------------------------------
@@ -130,7 +131,10 @@ def _entry(spec: dict[str, Any]) -> Entry:
     tag = spec.get("tag")
     if tag is not None and not (isinstance(tag, str) and tag.replace("_", "").replace(".", "").isalnum()):
         raise ValueError(f"manifest: a tag is letters, digits, '.' or '_' (it ends the run's name), got {tag!r}")
-    return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}" + (f"-{tag}" if tag else ""), cfg)
+    keep = spec.get("keep", False)
+    if not isinstance(keep, bool):
+        raise ValueError(f'manifest: "keep" is true or false (keep the finished run\'s parameters), got {keep!r}')
+    return Entry(f"{cfg.env.scene}-{n}-{cfg.network.label}" + (f"-{tag}" if tag else ""), cfg, keep=keep)
 
 
 def _curriculum(merged: dict[str, Any]) -> list[Entry]:
@@ -151,7 +155,7 @@ def _curriculum(merged: dict[str, Any]) -> list[Entry]:
         for n, total in zip(ns, steps, strict=True):
             entry = _entry({**spec, "n_agents": n, **({} if total is None else {"total_steps": total})})
             if previous is not None:
-                entry = Entry(f"{entry.name}-cur", entry.cfg, previous)
+                entry = Entry(f"{entry.name}-cur", entry.cfg, previous, entry.keep)
             entries.append(entry)
             previous = entry.name
     return entries
@@ -246,7 +250,10 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
       run cannot continue in another checkout (``train`` never restarts it);
     - the parameters of each scene and network's best finished run (``best_finished``), what a later session ships
       (``scripts/ship_policy.py``): on 2026-12-23 the best formation-6 run's were lost once it finished, as no
-      later run started from it.
+      later run started from it;
+    - the parameters of every finished run its manifest marks ``"keep": true``, for what the CPU measures of it
+      later whether it learnt or not (a failed run's sampled success, say: formation-10's runs of 2026-12-24 made
+      0.00 and their parameters were not kept).
 
     Returns the files re-included, sorted. Every other run's ``params.npz`` and ``portable.npz`` stay ignored (they
     would grow the repository by a few hundred MB over the grid); a checkpoint committed while its run was
@@ -255,7 +262,8 @@ def keep_needed(manifests: list[list[Entry]], results: Path) -> list[Path]:
     for entries in manifests:
         by_name = {e.name: e for e in entries}
         waiting = {e.source for e in entries if e.source is not None and not finished(results / e.name, e)}
-        for source in sorted(waiting | set(best_finished(entries, results))):
+        marked = {e.name for e in entries if e.keep}
+        for source in sorted(waiting | marked | set(best_finished(entries, results))):
             folder = results / source
             if not source_finished(folder, source, by_name):
                 continue

@@ -494,6 +494,27 @@ def test_keep_needed_re_includes_sources_parameters_and_unfinished_checkpoints(t
     ]
 
 
+def test_a_run_marked_keep_keeps_its_parameters_once_finished_learnt_or_not(tmp_path):
+    """``"keep": true`` in the manifest (formation-10's probes, formation-20): once the run has finished its
+    parameters are kept (written from its checkpoint), even at 0.00 success; unfinished, its checkpoint is, as
+    any unfinished run's; a curriculum passes the mark to each of its runs. Anything but a bool is refused."""
+    grid = [{**MANIFEST["grid"][1], "keep": True}, {**MANIFEST["grid"][1], "attention": "dense"}]
+    marked, other = campaign.expand({**MANIFEST, "grid": grid})
+    assert marked.keep and not other.keep
+    results = tmp_path / "results"
+    _fake_run(results / marked.name, 1)
+    assert campaign.keep_needed([[marked, other]], results) == [results / marked.name / runs.PORTABLE]
+    for e in (marked, other):
+        _fake_run(results / e.name, e.cfg.learner.num_updates, evaluated=True)
+        runs.write_json(results / e.name / "eval.json", {"success_rate": 0.0})  # learnt nothing
+    assert campaign.keep_needed([[marked, other]], results) == [results / marked.name / runs.PARAMS]
+    assert (results / marked.name / runs.PARAMS).is_file() and not (results / other.name / runs.PARAMS).exists()
+    chain = campaign.expand({**CURRICULUM, "grid": [{**CURRICULUM["grid"][0], "keep": True}]})
+    assert all(e.keep for e in chain) and any(e.source for e in chain)
+    with pytest.raises(ValueError, match='"keep" is true or false'):
+        campaign.expand({**MANIFEST, "grid": [{**MANIFEST["grid"][1], "keep": "yes"}]})
+
+
 def test_best_finished_is_the_largest_run_that_learnt_per_scene_and_network(tmp_path):
     """What a later session ships: per scene and network, the finished run with the most agents and then the
     highest final success, among those reaching ``BEST_SUCCESS`` whose parameters are here; none for soccer."""

@@ -161,11 +161,30 @@ def _curriculum(merged: dict[str, Any]) -> list[Entry]:
     return entries
 
 
+ITEM_KEYS = frozenset(
+    {"scene", "n_agents", "attention", "total_steps", "seeds", "seed", "algo", "preset", "set", "tag", "keep"}
+    | {"curriculum", "note"}
+)
+"""What a manifest's ``defaults`` and each ``grid`` item may say (``expand``); a config field goes in ``set``."""
+
+
+def _check_keys(where: str, given: dict[str, Any], allowed: frozenset[str] | set[str]) -> None:
+    unknown = sorted(set(given) - set(allowed))
+    if unknown:
+        raise ValueError(f"manifest: {where} has unknown keys {unknown}; expected some of {sorted(allowed)}")
+
+
 def expand(manifest: dict[str, Any]) -> list[Entry]:
-    """The manifest's runs, smallest first (agents, then env steps, then seeds; ties in manifest order)."""
+    """The manifest's runs, smallest first (agents, then env steps, then seeds; ties in manifest order). A key
+    it does not know (``ITEM_KEYS``; a typo such as ``"kepp"``) is a ValueError, not ignored."""
+    _check_keys("the manifest", manifest, {"note", "defaults", "grid"})
+    if "grid" not in manifest:
+        raise ValueError('manifest: no "grid" (the list of runs)')
     defaults = manifest.get("defaults", {})
+    _check_keys('"defaults"', defaults, ITEM_KEYS)
     entries = []
-    for item in manifest["grid"]:
+    for i, item in enumerate(manifest["grid"]):
+        _check_keys(f"grid item {i}", item, ITEM_KEYS)
         merged = {**defaults, **item, "set": {**defaults.get("set", {}), **item.get("set", {})}}
         if merged.pop("curriculum", False):
             entries += _curriculum(merged)

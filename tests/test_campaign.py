@@ -513,6 +513,10 @@ def test_a_run_marked_keep_keeps_its_parameters_once_finished_learnt_or_not(tmp_
     assert all(e.keep for e in chain) and any(e.source for e in chain)
     with pytest.raises(ValueError, match='"keep" is true or false'):
         campaign.expand({**MANIFEST, "grid": [{**MANIFEST["grid"][1], "keep": "yes"}]})
+    with pytest.raises(ValueError, match=r"grid item 0 has unknown keys \['kepp'\]; expected some of"):
+        campaign.expand({**MANIFEST, "grid": [{**MANIFEST["grid"][1], "kepp": True}]})
+    with pytest.raises(ValueError, match=r"\"defaults\" has unknown keys \['seeeds'\]"):
+        campaign.expand({"defaults": {"seeeds": 3}, "grid": MANIFEST["grid"]})
 
 
 def test_best_finished_is_the_largest_run_that_learnt_per_scene_and_network(tmp_path):

@@ -1,13 +1,17 @@
-"""How a shipped policy makes coverage or formation: are its agents standing or moving when the episode succeeds?
+"""How a policy makes coverage or formation: are its agents standing or moving when the episode succeeds, and
+where it does not succeed, how many are in place?
 
     python scripts/success_instant.py coverage-10-sparse-cur-gpu formation-6-sparsemax-gpu --episodes 64
+    python scripts/success_instant.py results/formation-6-dense --seed-index 1
 
 An episode ends in success the first instant every assigned distance is under 0.1, moving or not. Per policy
-(``swarm_mjx.pretrained``, at the size it was trained at unless ``--n``), greedy, ``--episodes`` episodes: the
-success rate, the step it comes at, and the agents' mean speed over the control step before it beside their
-mean speed over the whole episode (from the observed positions, 0.1 s apart). A policy that parks its agents
-on the 0.2 m lattice of its resting points (scripts/formation_oracle.py) and waits shows speeds near 0
-there; one that times its agents' passes, above 0.
+(a shipped one, ``swarm_mjx.pretrained``, or a run folder, one seed of it: ``--seed-index``), at the size it
+was trained at unless ``--n``, greedy, ``--episodes`` episodes: the success rate, the step it comes at, and the
+agents' mean speed over the control step before it beside their mean speed over the whole episode (from the
+observed positions, 0.1 s apart). A policy that parks its agents on the 0.2 m lattice of its resting points
+(scripts/formation_oracle.py) and waits shows speeds near 0 there; one that times its agents' passes, above 0.
+Also the most agents in place at once (the scene's ``in_place`` metric, its maximum over each episode; mean over
+the episodes, and over the unsuccessful ones alone): how near a policy that never succeeds comes.
 Printed and written to ``--out`` as JSON after each row.
 """
 
@@ -21,13 +25,25 @@ import jax
 import numpy as np
 
 import swarm_mjx
-from swarm_mjx import acting, pretrained
+from swarm_mjx import acting, pretrained, restore
 
 
-def measure(name: str, n: int | None, episodes: int, seed: int) -> dict:
-    name = pretrained.resolve(name)
+def load(policy: str, seed_index: int = 0):
+    """(name, network, params, cfg): a run folder's seed ``seed_index``, else a shipped policy."""
+    if Path(policy).is_dir():
+        _, network, params, cfg = restore.load_seeds(Path(policy))
+        seeds = len(jax.tree.leaves(params)[0])
+        if not 0 <= seed_index < seeds:
+            raise ValueError(f"{policy} has seeds 0..{seeds - 1}; got --seed-index {seed_index}")
+        return f"{Path(policy).name}[{seed_index}]", network, jax.tree.map(lambda x: x[seed_index], params), cfg
+    name = pretrained.resolve(policy)
     _, network, params, cfg = pretrained.load(name)
-    env = swarm_mjx.make(cfg.env.scene, n_agents=n or cfg.env.n_agents)
+    return name, network, params, cfg
+
+
+def measure(policy: str, n: int | None, episodes: int, seed: int, seed_index: int = 0) -> dict:
+    name, network, params, cfg = load(policy, seed_index)
+    env = swarm_mjx.make(cfg.env.scene, **{**cfg.env.overrides(), **({"n_agents": n} if n else {})})
     if "success" not in env.outcomes:
         raise ValueError(f"{name} plays {cfg.env.scene}, which has no success to time; expected coverage or formation")
     roll = acting.rollout(
@@ -43,6 +59,7 @@ def measure(name: str, n: int | None, episodes: int, seed: int) -> dict:
     ok, at = success.max(0) > 0, success.argmax(0)
     before = [speed[at[e] - 1, e] for e in range(episodes) if ok[e] and at[e] > 0]
     alive = roll.alive[1:]
+    most = (roll.metrics["in_place"] * roll.alive).max(0)  # [E]
     return {
         "policy": name,
         "n": env.n_agents,
@@ -51,22 +68,25 @@ def measure(name: str, n: int | None, episodes: int, seed: int) -> dict:
         "success_step_median": float(np.median(at[ok])) if ok.any() else None,
         "speed_before_success_m_s": round(float(np.mean(before)), 3) if before else None,
         "speed_while_alive_m_s": round(float((speed * alive).sum() / alive.sum()), 3),
+        "most_in_place": round(float(most.mean()), 3),
+        "most_in_place_unsuccessful": round(float(most[~ok].mean()), 3) if (~ok).any() else None,
     }
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("policies", nargs="+", help="shipped policies (or scenes' names)")
+    p.add_argument("policies", nargs="+", help="shipped policies (or scenes' names), or run folders")
     p.add_argument("--n", type=int, help="team size to play at (default: each policy's own)")
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--seed", type=int, default=11)
+    p.add_argument("--seed-index", type=int, default=0, help="which seed of a run folder")
     p.add_argument("--out", type=Path, default=Path("success_instant.json"))
     args = p.parse_args()
     if args.episodes < 1 or (args.n is not None and args.n < 1):
         p.error("--episodes and --n must be >= 1")
     rows = []
     for name in args.policies:
-        rows.append(measure(name, args.n, args.episodes, args.seed))
+        rows.append(measure(name, args.n, args.episodes, args.seed, args.seed_index))
         print(rows[-1], flush=True)
         args.out.write_text(json.dumps(rows, indent=1))
 

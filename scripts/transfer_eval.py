@@ -50,7 +50,9 @@ def main() -> None:
             params = jax.tree.map(lambda x: x[None], params)
         for n in args.sizes:
             t0 = time.perf_counter()
-            scores = evaluate.at_size(cfg.env.scene, n, network, params, args.seed, args.episodes, args.sampled)
+            scores = evaluate.at_size(
+                cfg.env.scene, n, network, params, args.seed, args.episodes, args.sampled, cfg.env.overrides()
+            )
             outcome = next(k for k in scores if k not in ("reward_per_step", "episode_length"))
             row = {
                 "run": name,

@@ -1148,7 +1148,7 @@ def transfer_report(
         else:
             _, network, params, cfg = restore.load_seeds(results / name)
             for n in sizes:
-                scores = evaluate.at_size(scene, n, network, params, seed, episodes)
+                scores = evaluate.at_size(scene, n, network, params, seed, episodes, overrides=cfg.env.overrides())
                 row[str(n)] = {
                     k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")
                 }

@@ -312,7 +312,8 @@ def update_epoch(params, opt_state, key, batch: Batch, apply_fn, optimizer, cfg:
 def episode_metrics(done, info: dict, metrics: dict) -> dict:
     """Means over the episodes that ended in a rollout (NaN where none did).
 
-    ``done`` [T, B]; ``info`` and ``metrics`` the auto-reset env's, stacked over the rollout.
+    ``done`` [T, B]; ``info`` and ``metrics`` the auto-reset env's, stacked over the rollout. A metric is its
+    value at the episode's last step: ``episode/in_place`` is the fraction of agents in place as it ended.
     """
     done = done.astype(jnp.float32)
     count = done.sum()
@@ -322,7 +323,7 @@ def episode_metrics(done, info: dict, metrics: dict) -> dict:
         "episode/return": per(info["final_return"].mean(-1)),
         "episode/length": per(info["final_length"].astype(jnp.float32)),
     }
-    for k in ("success", "goal_red", "goal_blue", "unstable"):
+    for k in ("success", "in_place", "goal_red", "goal_blue", "unstable"):
         if k in metrics:
             out[f"episode/{k}"] = per(metrics[k])
     return out

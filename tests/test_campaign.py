@@ -759,8 +759,9 @@ def test_device_trim_carries_only_what_the_call_needs_and_untrim_restores_the_in
 
 def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tmp_path):
     """``--report --transfer``: each coverage run's seeds, without retraining, at the sizes asked (the paper's
-    transfer of its n = 30 policies); the scores are ``evaluate.make_periodic``'s, per seed, with the same key
-    for every run; runs of other scenes are left out, and sizes below 1 raise."""
+    transfer of its n = 30 policies), in the env they trained in but for n; the scores are
+    ``evaluate.make_periodic``'s, per seed, with the same key for every run; runs of other scenes are left out,
+    and sizes below 1 raise."""
     import dataclasses
 
     import jax
@@ -786,8 +787,10 @@ def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tm
     (row,) = runs.read_json(json_path)["runs"]  # the soccer run is left out
     assert row["run"] == entry.name and row["trained_n"] == 2 and row["env_steps"] == 64
     keys = jax.random.split(jax.random.PRNGKey(11), 2)
-    for n in (2, 3):
-        want = evaluate.make_periodic(swarm_mjx.make("coverage", n_agents=n), learner.network, 2)(state.params, keys)
+    for n in (2, 3):  # in the env it trained in (the smoke preset's 10-step episodes), at n agents
+        played = swarm_mjx.make("coverage", **{**cfg.env.overrides(), "n_agents": n})
+        assert played.config.episode_length == cfg.env.episode_length == 10
+        want = evaluate.make_periodic(played, learner.network, 2)(state.params, keys)
         assert row[str(n)]["success_rate"] == pytest.approx(np.asarray(want["success_rate"]).tolist())
         assert row[str(n)]["reward_per_step"] == pytest.approx(np.asarray(want["reward_per_step"]).tolist())
     assert f"| {entry.name} | 2 | 64 |" in md_path.read_text()

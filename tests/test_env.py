@@ -294,7 +294,20 @@ def test_formation_agent_groups_by_distance_to_the_landmark():
     placed = pos.copy()
     placed[order[:2]], placed[order[2:]] = inner, outer
     _, done, metrics = first_step_task(env)(*[snap_of(env, placed, centre[None])] * 2)
-    assert bool(done) and metrics["success"] == 1.0
+    assert bool(done) and metrics["success"] == 1.0 and metrics["in_place"] == 1.0
+    moved = placed.copy()
+    moved[order[0]] += [0.0, 0.15]  # one inner agent 0.15 m off its point: 3 of 4 in place, no success
+    _, done, metrics = first_step_task(env)(*[snap_of(env, moved, centre[None])] * 2)
+    assert not bool(done) and metrics["success"] == 0.0 and metrics["in_place"] == pytest.approx(0.75)
+
+
+def test_coverage_in_place_counts_agents_within_the_success_radius_of_their_landmark():
+    """``in_place``: the fraction of agents within 0.1 of the landmark an optimal assignment gives them."""
+    env = swarm_mjx.make("coverage", n_agents=4)
+    lm = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]])
+    pos = lm[[3, 2, 1, 0]] + np.array([[0.05, 0.0], [0.0, -0.09], [0.12, 0.0], [0.3, 0.3]])
+    _, done, metrics = first_step_task(env)(*[snap_of(env, pos, lm)] * 2)
+    assert not bool(done) and metrics["in_place"] == pytest.approx(0.5)
 
 
 def formation_oracle(env, pos, centre) -> float:

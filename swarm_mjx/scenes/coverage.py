@@ -66,5 +66,9 @@ class Coverage(SwarmEnv):
         success = jnp.all(assigned < self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}
-        metrics = {"success": success.astype(jnp.float32), "mean_assigned_distance": jnp.mean(assigned)}
+        metrics = {
+            "success": success.astype(jnp.float32),
+            "mean_assigned_distance": jnp.mean(assigned),
+            "in_place": jnp.mean(assigned < self.config.success_radius),  # success is 1.0 of the agents at once
+        }
         return terms, success, metrics, carry

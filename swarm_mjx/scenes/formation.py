@@ -120,5 +120,9 @@ class Formation(SwarmEnv):
         success = jnp.all(assigned < self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight
         terms = {"formation": jnp.full(self.n_agents, value)}
-        metrics = {"success": success.astype(jnp.float32), "mean_assigned_distance": jnp.mean(assigned)}
+        metrics = {
+            "success": success.astype(jnp.float32),
+            "mean_assigned_distance": jnp.mean(assigned),
+            "in_place": jnp.mean(assigned < self.config.success_radius),  # success is 1.0 of the agents at once
+        }
         return terms, success, metrics, carry

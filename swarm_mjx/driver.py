@@ -322,7 +322,15 @@ def _restore(run_dir: Path, cfg: Config, learner: Learner, init, state):
         with runs.Checkpoints(run_dir) as ckpt:
             newest = ckpt.latest()
             if portable_at is None or (newest is not None and newest >= portable_at):
-                exact = ckpt.restore_newest(learner.checkpointable(state))
+                try:
+                    exact = ckpt.restore_newest(learner.checkpointable(state))
+                except ValueError as err:  # none fits (written by an older version, say): name the way on
+                    if portable_at is None:
+                        raise
+                    raise ValueError(
+                        f"{err}. {run_dir} also holds {runs.PORTABLE} (update {portable_at}): resume from it "
+                        "with --no-exact-checkpoint (fresh episodes; not bitwise exact)"
+                    ) from err
         # The newest exact one may have been unreadable and an older one restored: the portable one is newer then.
         if exact is not None and portable_at is not None and exact[1] < portable_at:
             print(

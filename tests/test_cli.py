@@ -307,6 +307,23 @@ def test_a_resume_passes_over_an_older_exact_checkpoint_where_the_newest_is_dama
     assert f"the newest readable exact checkpoint, {older}, is older than {runs.PORTABLE}" in out
 
 
+def test_a_resume_whose_exact_checkpoints_all_fail_names_the_portable_way_on(smoke_run, tmp_path):
+    """No exact checkpoint restores (damaged here; on 2026-12-25 one written before the scenes' ``in_place``
+    metric no longer matched the env state), ``portable.npz`` of the same update: the error says how to resume
+    from it (``--no-exact-checkpoint``) rather than leaving the run stuck."""
+    run = tmp_path / "run"
+    shutil.copytree(smoke_run[0], run)
+    for path in (run / "checkpoints").rglob("*"):
+        if path.is_file() and path.name != "metadata":
+            path.write_bytes(b"garbage")
+    cfg = config.read(run / "config.json")
+    _, learner = restore.build(cfg)
+    init = driver.init_seeds(learner.init)
+    state = init(jax.random.split(jax.random.PRNGKey(0), cfg.run.num_seeds))
+    with pytest.raises(ValueError, match=r"also holds portable\.npz \(update \d+\): resume from it with --no-exact"):
+        driver._restore(run, cfg, learner, init, state)
+
+
 def test_init_from_starts_a_larger_team_from_a_runs_parameters(smoke_run, tmp_path):
     source, _ = smoke_run  # soccer 2 v 2
     saved = config.read(source / "config.json")

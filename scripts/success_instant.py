@@ -24,7 +24,6 @@ from pathlib import Path
 import jax
 import numpy as np
 
-import swarm_mjx
 from swarm_mjx import acting, pretrained, restore
 
 
@@ -43,7 +42,7 @@ def load(policy: str, seed_index: int = 0):
 
 def measure(policy: str, n: int | None, episodes: int, seed: int, seed_index: int = 0) -> dict:
     name, network, params, cfg = load(policy, seed_index)
-    env = swarm_mjx.make(cfg.env.scene, **{**cfg.env.overrides(), **({"n_agents": n} if n else {})})
+    env = cfg.env.at_size(n).make()  # the env it trained in, at n agents where given
     if "success" not in env.outcomes:
         raise ValueError(f"{name} plays {cfg.env.scene}, which has no success to time; expected coverage or formation")
     roll = acting.rollout(

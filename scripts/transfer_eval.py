@@ -50,9 +50,7 @@ def main() -> None:
             params = jax.tree.map(lambda x: x[None], params)
         for n in args.sizes:
             t0 = time.perf_counter()
-            scores = evaluate.at_size(
-                cfg.env.scene, n, network, params, args.seed, args.episodes, args.sampled, cfg.env.overrides()
-            )
+            scores = evaluate.at_size(cfg.env, n, network, params, args.seed, args.episodes, args.sampled)
             outcome = next(k for k in scores if k not in ("reward_per_step", "episode_length"))
             row = {
                 "run": name,

@@ -162,14 +162,13 @@ def _curriculum(merged: dict[str, Any]) -> list[Entry]:
 
 
 ITEM_KEYS = frozenset(
-    {"scene", "n_agents", "attention", "total_steps", "seeds", "seed", "algo", "preset", "set", "tag", "keep"}
-    | {"curriculum", "note"}
+    "scene n_agents attention total_steps seeds seed algo preset set tag keep curriculum note".split()
 )
 """What a manifest's ``defaults`` and each ``grid`` item may say (``expand``); a config field goes in ``set``."""
 
 
-def _check_keys(where: str, given: dict[str, Any], allowed: frozenset[str] | set[str]) -> None:
-    unknown = sorted(set(given) - set(allowed))
+def _check_keys(where: str, given: dict[str, Any], allowed: frozenset[str]) -> None:
+    unknown = sorted(set(given) - allowed)
     if unknown:
         raise ValueError(f"manifest: {where} has unknown keys {unknown}; expected some of {sorted(allowed)}")
 
@@ -177,7 +176,7 @@ def _check_keys(where: str, given: dict[str, Any], allowed: frozenset[str] | set
 def expand(manifest: dict[str, Any]) -> list[Entry]:
     """The manifest's runs, smallest first (agents, then env steps, then seeds; ties in manifest order). A key
     it does not know (``ITEM_KEYS``; a typo such as ``"kepp"``) is a ValueError, not ignored."""
-    _check_keys("the manifest", manifest, {"note", "defaults", "grid"})
+    _check_keys("the manifest", manifest, frozenset({"note", "defaults", "grid"}))
     if "grid" not in manifest:
         raise ValueError('manifest: no "grid" (the list of runs)')
     defaults = manifest.get("defaults", {})
@@ -1148,7 +1147,7 @@ def transfer_report(
         else:
             _, network, params, cfg = restore.load_seeds(results / name)
             for n in sizes:
-                scores = evaluate.at_size(scene, n, network, params, seed, episodes, overrides=cfg.env.overrides())
+                scores = evaluate.at_size(cfg.env, n, network, params, seed, episodes)
                 row[str(n)] = {
                     k: np.asarray(scores[k], np.float64).tolist() for k in ("success_rate", "reward_per_step")
                 }

@@ -54,6 +54,10 @@ class EnvSpec:
         """The env; ValueError for an unknown scene or a size it cannot take."""
         return swarm_mjx.make(self.scene, **self.overrides())
 
+    def at_size(self, n: int | None) -> EnvSpec:
+        """This env with ``n`` agents (None: as it is)."""
+        return self if n is None else dataclasses.replace(self, n_agents=n)
+
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:

@@ -45,25 +45,14 @@ def make_periodic(env, network, num_episodes: int = 30, sampled: bool = False):
     return jax.jit(jax.vmap(one))
 
 
-def at_size(
-    scene: str,
-    n: int,
-    network,
-    params,
-    seed: int,
-    num_episodes: int = 64,
-    sampled: bool = False,
-    overrides: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """``make_periodic``'s scores (host arrays ``[S]``) of S seeds' ``params`` (leading axis S) in ``scene`` with
-    ``n`` agents: a policy played without retraining at another team size (the network does not depend on n).
-    The seeds' keys are split from ``seed`` alike for every policy, so policies compare on the same episodes.
-    ``sampled``: as ``make_periodic``'s. ``overrides``: the rest of the env the policy was trained in (its
-    ``EnvSpec.overrides()``: the episode length, the push levels its logits are over); its size is ``n``."""
-    import swarm_mjx  # the package imports this module
-
+def at_size(spec, n: int, network, params, seed: int, num_episodes: int = 64, sampled: bool = False) -> dict[str, Any]:
+    """``make_periodic``'s scores (host arrays ``[S]``) of S seeds' ``params`` (leading axis S) in the env they
+    were trained in (``spec``, the run's ``config.EnvSpec``: its scene, episode length and the push levels their
+    logits are over) with ``n`` agents: a policy played without retraining at another team size (the network
+    does not depend on n). The seeds' keys are split from ``seed`` alike for every policy, so policies compare on
+    the same episodes. ``sampled``: as ``make_periodic``'s."""
     keys = jax.random.split(jax.random.PRNGKey(seed), len(jax.tree.leaves(params)[0]))
-    env = swarm_mjx.make(scene, **{**(overrides or {}), "n_agents": n})
+    env = spec.at_size(n).make()
     return jax.device_get(make_periodic(env, network, num_episodes, sampled)(params, keys))
 
 

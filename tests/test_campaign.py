@@ -766,7 +766,6 @@ def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tm
 
     import jax
 
-    import swarm_mjx
     from swarm_mjx import config, evaluate
 
     results = tmp_path / "results"
@@ -788,7 +787,7 @@ def test_transfer_report_plays_every_seed_of_each_coverage_run_at_other_sizes(tm
     assert row["run"] == entry.name and row["trained_n"] == 2 and row["env_steps"] == 64
     keys = jax.random.split(jax.random.PRNGKey(11), 2)
     for n in (2, 3):  # in the env it trained in (the smoke preset's 10-step episodes), at n agents
-        played = swarm_mjx.make("coverage", **{**cfg.env.overrides(), "n_agents": n})
+        played = cfg.env.at_size(n).make()
         assert played.config.episode_length == cfg.env.episode_length == 10
         want = evaluate.make_periodic(played, learner.network, 2)(state.params, keys)
         assert row[str(n)]["success_rate"] == pytest.approx(np.asarray(want["success_rate"]).tolist())

@@ -33,6 +33,20 @@ def assignment_carry0(config, shape: tuple[int, ...]) -> dict[str, jax.Array]:
     return {"assign_duals": jnp.zeros(shape, jnp.float32), "assign_warm": jnp.zeros((), bool)}
 
 
+def assignment_outcome(assigned: jax.Array, success_radius: float) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """(success, metrics) from the assigned distances ``[..., n]`` of coverage or formation: success where every
+    agent is within ``success_radius`` of its point; ``mean_assigned_distance`` and ``in_place``, the fraction
+    of agents that are (success is all of them at once)."""
+    near = assigned < success_radius
+    success = jnp.all(near)
+    metrics = {
+        "success": success.astype(jnp.float32),
+        "mean_assigned_distance": jnp.mean(assigned),
+        "in_place": jnp.mean(near),
+    }
+    return success, metrics
+
+
 def solve_assignment(cost: jax.Array, carry: dict, config) -> tuple[jax.Array, dict]:
     """Assigned costs ``[..., n]`` of the optimal assignments of ``cost`` ``[..., n, n]`` (one batched solve
     by ``config.assignment_impl``) and the carry for the next step: warm-started where ``carry`` holds duals

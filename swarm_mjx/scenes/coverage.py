@@ -8,7 +8,13 @@ import jax
 import jax.numpy as jnp
 
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import AGENT_RGBA, assignment_carry0, compose_arena, solve_assignment
+from swarm_mjx.scenes.common import (
+    AGENT_RGBA,
+    assignment_carry0,
+    assignment_outcome,
+    compose_arena,
+    solve_assignment,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,12 +69,7 @@ class Coverage(SwarmEnv):
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         dist = jnp.linalg.norm(cur.pos[:, None, :] - cur.landmarks[None, :, :], axis=-1)
         assigned, carry = solve_assignment(dist, carry, self.config)
-        success = jnp.all(assigned < self.config.success_radius)
+        success, metrics = assignment_outcome(assigned, self.config.success_radius)
         coverage = -jnp.mean(assigned) * self.config.coverage_weight
         terms = {"coverage": jnp.full(self.n_agents, coverage)}
-        metrics = {
-            "success": success.astype(jnp.float32),
-            "mean_assigned_distance": jnp.mean(assigned),
-            "in_place": jnp.mean(assigned < self.config.success_radius),  # success is 1.0 of the agents at once
-        }
         return terms, success, metrics, carry

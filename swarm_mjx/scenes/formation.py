@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from swarm_mjx.env import EnvConfig, Init, Snapshot, SwarmEnv, check_number, grid_shape, sample_grid, uniform
-from swarm_mjx.scenes.common import assignment_carry0, compose_arena, solve_assignment
+from swarm_mjx.scenes.common import assignment_carry0, assignment_outcome, compose_arena, solve_assignment
 
 INNER_RGBA = (0.25, 0.45, 0.9, 1.0)
 
@@ -117,12 +117,7 @@ class Formation(SwarmEnv):
     def _task(self, prev: Snapshot, cur: Snapshot, carry: dict):
         assigned, carry = solve_assignment(self.ring_costs(cur), carry, self.config)
         assigned = assigned.reshape(-1)
-        success = jnp.all(assigned < self.config.success_radius)
+        success, metrics = assignment_outcome(assigned, self.config.success_radius)
         value = -jnp.mean(jnp.minimum(assigned, self.config.distance_clip)) * self.config.formation_weight
         terms = {"formation": jnp.full(self.n_agents, value)}
-        metrics = {
-            "success": success.astype(jnp.float32),
-            "mean_assigned_distance": jnp.mean(assigned),
-            "in_place": jnp.mean(assigned < self.config.success_radius),  # success is 1.0 of the agents at once
-        }
         return terms, success, metrics, carry
